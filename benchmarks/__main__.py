@@ -53,6 +53,11 @@ def _parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--executor", default="local", choices=("local", "ray"))
     run.add_argument("--workers", type=int, help="parallel runs (default: available cores)")
+    run.add_argument(
+        "--threads",
+        type=int,
+        help="torch threads per run (default: 1 with several workers or Ray, else all cores)",
+    )
     run.add_argument("--ray-address", help="Ray cluster address (default: start a local one)")
     run.add_argument(
         "--time-limit",
@@ -166,6 +171,7 @@ def main(argv: list[str] | None = None) -> int:
         workers=args.workers,
         ray_address=args.ray_address,
         time_limit=args.time_limit,
+        threads=args.threads,
     )
     return 1 if any(o.status == "failed" for o in outcomes) else 0
 

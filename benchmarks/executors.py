@@ -10,7 +10,8 @@ count line (done / running / failed / interrupted / pending).
   process), each in a fresh worker process (``forkserver``, with the harness preloaded, where
   the platform has it; else ``spawn``), so a run that crashes hard (segfault, out of memory)
   is reported as failed with its exit code. With more than one worker each run uses one torch
-  thread. As with any ``forkserver`` / ``spawn`` pool, a script calling :func:`run_sweep`
+  thread unless ``threads`` says otherwise (two sweeps sharing a machine: ``threads=1`` each).
+  As with any ``forkserver`` / ``spawn`` pool, a script calling :func:`run_sweep`
   must do so under ``if __name__ == "__main__":``.
 - ``ray``: one Ray task (1 CPU) per run, on the cluster at ``ray_address`` or on a local
   Ray instance started here with ``workers`` CPUs. Every node must import the same packages
@@ -77,6 +78,7 @@ def run_sweep(
     workers: int | None = None,
     ray_address: str | None = None,
     time_limit: float | None = None,
+    threads: int | None = None,
     echo: Callable[[str], None] = print,
 ) -> list[RunOutcome]:
     """Run ``specs`` under the results root ``root``; one outcome per spec, in finish order.
@@ -90,6 +92,8 @@ def run_sweep(
         ray_address: the Ray cluster to connect to (``ray`` only); None starts a local one.
         time_limit: each run stops at its first checkpoint after this many seconds of its
             attempt (status ``interrupted``; rerun the sweep to continue).
+        threads: torch threads per run; default 1 with more than one local worker and on Ray,
+            else torch's default (all cores).
         echo: where progress lines go.
     """
     if executor not in EXECUTORS:
@@ -99,6 +103,10 @@ def run_sweep(
     workers = len(os.sched_getaffinity(0)) if workers is None else workers
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
+    if threads is not None and threads < 1:
+        raise ValueError(f"threads must be >= 1, got {threads}")
+    if threads is None and (executor == "ray" or workers > 1):
+        threads = 1
     root = Path(root).resolve()
     root.mkdir(parents=True, exist_ok=True)
     commit = provenance.git_commit()
@@ -115,9 +123,9 @@ def run_sweep(
     )
     if todo:
         if executor == "local":
-            _run_local(todo, root, workers, commit, time_limit, progress)
+            _run_local(todo, root, workers, commit, time_limit, threads, progress)
         else:
-            _run_ray(todo, root, workers, ray_address, commit, time_limit, progress)
+            _run_ray(todo, root, workers, ray_address, commit, time_limit, threads, progress)
     failed = [o for o in progress.outcomes if o.status == "failed"]
     for outcome in failed:
         echo(
@@ -137,8 +145,8 @@ def _context() -> multiprocessing.context.BaseContext:
     return multiprocessing.get_context("spawn")
 
 
-def _child(spec, root, commit, parallel, time_limit, pipe) -> None:
-    pipe.send(execute(spec, Path(root), commit=commit, parallel=parallel, time_limit=time_limit))
+def _child(spec, root, commit, threads, time_limit, pipe) -> None:
+    pipe.send(execute(spec, Path(root), commit=commit, threads=threads, time_limit=time_limit))
     pipe.close()
 
 
@@ -150,7 +158,7 @@ def _received(reader) -> RunOutcome | None:
         return None
 
 
-def _run_local(specs, root, workers, commit, time_limit, progress: SweepProgress) -> None:
+def _run_local(specs, root, workers, commit, time_limit, threads, progress: SweepProgress) -> None:
     context = _context()
     queue = list(specs)
     running: dict = {}  # sentinel -> (process, reader, spec, start)
@@ -162,7 +170,7 @@ def _run_local(specs, root, workers, commit, time_limit, progress: SweepProgress
                 process = context.Process(
                     target=_child,
                     name=spec.name,
-                    args=(spec, str(root), commit, workers > 1, time_limit, writer),
+                    args=(spec, str(root), commit, threads, time_limit, writer),
                 )
                 process.start()
                 writer.close()
@@ -197,11 +205,11 @@ def _run_local(specs, root, workers, commit, time_limit, progress: SweepProgress
         raise
 
 
-def _ray_execute(spec, root, commit, time_limit) -> RunOutcome:
-    return execute(spec, Path(root), commit=commit, parallel=True, time_limit=time_limit)
+def _ray_execute(spec, root, commit, threads, time_limit) -> RunOutcome:
+    return execute(spec, Path(root), commit=commit, threads=threads, time_limit=time_limit)
 
 
-def _run_ray(specs, root, workers, address, commit, time_limit, progress) -> None:
+def _run_ray(specs, root, workers, address, commit, time_limit, threads, progress) -> None:
     import ray
 
     if address is None:
@@ -211,7 +219,7 @@ def _run_ray(specs, root, workers, address, commit, time_limit, progress) -> Non
     try:
         task = ray.remote(num_cpus=1, max_retries=0)(_ray_execute)
         refs = {
-            task.remote(spec, str(root), commit, time_limit): (spec, time.monotonic())
+            task.remote(spec, str(root), commit, threads, time_limit): (spec, time.monotonic())
             for spec in specs
         }
         progress.running = len(refs)  # submitted: Ray decides what runs when

@@ -71,7 +71,7 @@ def execute(
     root: Path,
     *,
     commit: str = "unknown",
-    parallel: bool = False,
+    threads: int | None = None,
     time_limit: float | None = None,
 ) -> RunOutcome:
     """Run (or resume, or skip) ``spec`` under ``root``; never raises for a failing run.
@@ -80,7 +80,7 @@ def execute(
         spec: the run.
         root: the results root; the run directory is ``spec.run_dir(root)``.
         commit: the sweep's git commit, recorded in ``versions.json``.
-        parallel: other runs share the machine: use one torch thread.
+        threads: ``torch.set_num_threads`` for the run (None: torch's default, all cores).
         time_limit: stop at the first checkpoint after this many seconds (None: never).
     """
     run_dir = spec.run_dir(root)
@@ -95,8 +95,8 @@ def execute(
             contextlib.redirect_stderr(log),
         ):
             print(f"--- attempt started {_now()}", flush=True)
-            if parallel:
-                torch.set_num_threads(1)
+            if threads is not None:
+                torch.set_num_threads(threads)
             _set_time_limit(time_limit)
             _write_config(run_dir, resolved_config(spec))
             _record_attempt(run_dir, commit)

@@ -190,3 +190,48 @@ def test_a_crashing_run_is_reported_and_the_others_finish(tmp_path, capsys):
     assert "holds a different config" in (broken / "error.txt").read_text()
     assert not (broken / "done").exists()
     assert (results / TASK / "bb-trpl" / "seed0" / "done").exists()
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_execute_sets_the_runs_torch_threads(tmp_path, monkeypatch, threads):
+    import torch
+
+    from benchmarks import runner
+
+    seen = []
+
+    class ThreadProbe:
+        def resolve(self, spec):
+            return {}
+
+        def run(self, spec, run_dir):
+            seen.append(torch.get_num_threads())
+            raise RuntimeError("probe stops here")
+
+    monkeypatch.setattr(runner, "get_method", lambda name: ThreadProbe())
+    before = torch.get_num_threads()
+    try:
+        outcome = runner.execute(bb_trpl_spec(), tmp_path, threads=threads)
+    finally:
+        torch.set_num_threads(before)
+    assert outcome.status == "failed" and "probe stops here" in outcome.message
+    assert seen == [threads]
+
+
+@pytest.mark.parametrize(
+    ("workers", "threads", "expected"), [(1, None, None), (2, None, 1), (1, 1, 1), (2, 3, 3)]
+)
+def test_sweep_threads_default_to_one_per_run_when_runs_share_the_machine(
+    tmp_path, monkeypatch, workers, threads, expected
+):
+    from benchmarks import executors
+
+    passed = []
+    monkeypatch.setattr(executors, "_run_local", lambda *args: passed.append(args[5]))
+    run_sweep([bb_trpl_spec()], tmp_path, workers=workers, threads=threads, echo=lambda s: None)
+    assert passed == [expected]
+
+
+def test_sweep_threads_must_be_positive(tmp_path):
+    with pytest.raises(ValueError, match="threads must be >= 1, got 0"):
+        run_sweep([bb_trpl_spec()], tmp_path, threads=0, echo=lambda s: None)
