@@ -150,6 +150,12 @@ def _child(spec, root, commit, threads, time_limit, pipe) -> None:
     pipe.close()
 
 
+def _crashed(spec: RunSpec, message: str, start: float) -> RunOutcome:
+    """The outcome of a run whose worker died without reporting one (started at ``start``,
+    ``time.monotonic()`` seconds)."""
+    return RunOutcome(spec, "failed", message, time.monotonic() - start)
+
+
 def _received(reader) -> RunOutcome | None:
     """The outcome a finished worker sent, or None if it died before sending one."""
     try:
@@ -186,11 +192,8 @@ def _run_local(specs, root, workers, commit, time_limit, threads, progress: Swee
                 process.join()
                 reader.close()
                 if outcome is None:
-                    outcome = RunOutcome(
-                        spec,
-                        "failed",
-                        f"worker process exited with code {process.exitcode}",
-                        time.monotonic() - start,
+                    outcome = _crashed(
+                        spec, f"worker process exited with code {process.exitcode}", start
                     )
                 progress.running -= 1
                 progress.finished(outcome)
@@ -233,12 +236,7 @@ def _run_ray(specs, root, workers, address, commit, time_limit, threads, progres
                 try:
                     outcome = ray.get(ref)
                 except ray.exceptions.RayError as error:
-                    outcome = RunOutcome(
-                        spec,
-                        "failed",
-                        f"ray: {type(error).__name__}: {error}",
-                        time.monotonic() - start,
-                    )
+                    outcome = _crashed(spec, f"ray: {type(error).__name__}: {error}", start)
                 progress.running -= 1
                 progress.finished(outcome)
     finally:

@@ -235,3 +235,31 @@ def test_sweep_threads_default_to_one_per_run_when_runs_share_the_machine(
 def test_sweep_threads_must_be_positive(tmp_path):
     with pytest.raises(ValueError, match="threads must be >= 1, got 0"):
         run_sweep([bb_trpl_spec()], tmp_path, threads=0, echo=lambda s: None)
+
+
+def test_a_worker_killed_by_the_os_is_reported_as_failed(tmp_path):
+    """A run whose process dies without reporting (out-of-memory kill, segfault) fails alone."""
+    import multiprocessing
+    import signal
+    import threading
+    import time
+
+    outcomes = []
+    sweep = threading.Thread(
+        target=lambda: outcomes.extend(
+            run_sweep([bb_trpl_spec(env_steps=10**7)], tmp_path, workers=1, echo=lambda s: None)
+        )
+    )
+    sweep.start()
+    deadline = time.monotonic() + 120
+    while not (tmp_path / TASK / "bb-trpl" / "seed0" / "progress.csv").exists():
+        assert time.monotonic() < deadline and sweep.is_alive(), "the run never started"
+        time.sleep(0.1)
+    (worker,) = multiprocessing.active_children()
+    worker.kill()
+    sweep.join(timeout=60)
+    assert not sweep.is_alive()
+    (outcome,) = outcomes
+    assert outcome.status == "failed"
+    assert outcome.message == f"worker process exited with code {-signal.SIGKILL}"
+    assert not (tmp_path / TASK / "bb-trpl" / "seed0" / "done").exists()
