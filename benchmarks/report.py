@@ -46,6 +46,10 @@ from benchmarks.tasks import get_task
 
 REPORT = "report.md"
 AGGREGATE = "aggregate"
+#: normalised scores below this are off the figures' axes: the performance profile starts
+#: here and curves are cut here (a step-based method can score -100 on a sparse reward,
+#: which would flatten every other curve); the tables keep the values
+SCORE_AXIS_FLOOR = -1.0
 
 
 @dataclass(frozen=True)
@@ -343,7 +347,8 @@ def _aggregate(report: Report, runs: list[Run], methods: list[str], config: Repo
     if not matrices:
         return
     everything = np.concatenate([m.ravel() for m in matrices.values()])
-    taus = np.linspace(min(0.0, everything.min()), max(1.0, everything.max()), 51)
+    lowest = max(SCORE_AXIS_FLOOR, min(0.0, everything.min()))
+    taus = np.linspace(lowest, max(1.0, everything.max()), 51)
     report.profile_taus = taus.tolist()
     for method, matrix in matrices.items():
         point, interval = seeded_interval(matrix, lambda s: fraction_above(s, taus), config)
@@ -429,6 +434,14 @@ def _figures(report: Report, out: Path, palette: dict) -> dict[str, str]:
             )
         ax.axhline(report.config.threshold, color="grey", ls=":", lw=1)
         kind = "normalised score" if name == AGGREGATE else score_kind(get_task(name))
+        lowest = min(min(curve.low) for curve in curves.values())
+        if kind != "raw return" and lowest < SCORE_AXIS_FLOOR:
+            ax.set_ylim(
+                bottom=SCORE_AXIS_FLOOR, top=max(1.0, *(max(c.high) for c in curves.values()))
+            )
+            ax.text(
+                0.01, 0.01, f"cut at {SCORE_AXIS_FLOOR:g}", transform=ax.transAxes, color="grey"
+            )
         ax.set(
             xlabel="env steps",
             ylabel=f"IQM {kind}",
@@ -556,7 +569,8 @@ def _markdown(report: Report, figures: dict[str, str]) -> str:
         "## Sample efficiency",
         "",
         f"IQM score against env steps, on a grid of {config.points} points per task; a "
-        "run's score is carried forward from its last evaluation.",
+        "run's score is carried forward from its last evaluation. Normalised scores below "
+        f"{SCORE_AXIS_FLOOR:g} are cut at the axis (the tables above have the values).",
         "",
     ]
     lines += _images(figures, [f"curves_{name}" for name in report.curves])
@@ -592,7 +606,8 @@ def _markdown(report: Report, figures: dict[str, str]) -> str:
         lines += [
             "## Performance profile",
             "",
-            "Fraction of runs (over the aggregate tasks) with a final score above tau.",
+            "Fraction of runs (over the aggregate tasks) with a final score above tau, for tau "
+            f"from min(0, lowest score) but not below {SCORE_AXIS_FLOOR:g}.",
             "",
         ]
         lines += _images(figures, ["performance_profile"])

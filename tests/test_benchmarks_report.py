@@ -188,3 +188,20 @@ def test_scores_at_equal_budgets_equal_direct_rliable_calls(results):
     assert "## Scores at equal budgets" in (
         write_report(results, results.parent / "out", report.config).read_text()
     )
+
+
+def test_far_negative_scores_stay_in_the_tables_and_off_the_profile_axis(tmp_path):
+    from benchmarks.report import SCORE_AXIS_FLOOR
+
+    root = tmp_path / "results"
+    for seed in range(3):
+        write_run(root, REACHER, "et", seed, CURVES["et"](STEPS))
+        write_run(root, REACHER, "sac", seed, np.full(len(STEPS), -40.0 - seed))
+    report = build_report(root, dataclasses.replace(CONFIG, reps=20))
+    assert report.final_scores[REACHER]["sac"].point == pytest.approx(-41.0)
+    assert report.profile_taus[0] == SCORE_AXIS_FLOOR and report.profile_taus[-1] == 1.0
+    assert report.profiles["sac"].point[0] == 0.0  # every sac run is below the whole axis
+    assert report.profiles["et"].point[0] == 1.0
+    path = write_report(root, tmp_path / "out", dataclasses.replace(CONFIG, reps=20))
+    assert "| sac | 3 | -41" in path.read_text()
+    assert (tmp_path / "out" / "curves_Reacher5d-dense.png").exists()
