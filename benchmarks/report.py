@@ -137,6 +137,9 @@ class Report:
     improvement: dict[str, Estimate] = field(default_factory=dict)  # baseline -> P(ref > it)
     profile_taus: list[float] = field(default_factory=list)
     profiles: dict[str, Curve] = field(default_factory=dict)
+    # task -> method -> wall-clock seconds of each run (in seed order), from progress.csv
+    wall_clock: dict[str, dict[str, list[float]]] = field(default_factory=dict)
+    final_env_steps: dict[str, dict[str, float]] = field(default_factory=dict)  # largest
 
 
 # ------------------------------------------------------------------------------ loading
@@ -309,6 +312,12 @@ def build_report(root: Path, config: ReportConfig) -> Report:
             if curve is not None:
                 report.curves[task][method] = curve
             report.scores_at.setdefault(task, {})[method] = _scores_at(method_runs, config)
+            report.wall_clock.setdefault(task, {})[method] = [
+                float(r.progress["wall_s"].iloc[-1]) for r in method_runs
+            ]
+            report.final_env_steps.setdefault(task, {})[method] = max(
+                float(r.progress["env_steps"].iloc[-1]) for r in method_runs
+            )
 
     common = [t for t in tasks if set(report.runs[t]) == set(methods)]
     report.aggregate_tasks = [t for t in common if score_kind(get_task(t)) != "raw return"]
@@ -611,7 +620,29 @@ def _markdown(report: Report, figures: dict[str, str]) -> str:
             "",
         ]
         lines += _images(figures, ["performance_profile"])
+    lines += _wall_clock_lines(report)
     return "\n".join(lines) + "\n"
+
+
+def _wall_clock_lines(report: Report) -> list[str]:
+    lines = [
+        "## Wall clock per run",
+        "",
+        "Seconds of each run (`wall_s` of its last evaluation: all attempts, evaluations "
+        "included) on the machine above; it depends on how many runs shared the machine, "
+        "which the results do not record.",
+        "",
+        "| task | method | runs | env steps per run | median s | min-max s |",
+        "|---|---|---|---|---|---|",
+    ]
+    for task, per_method in report.wall_clock.items():
+        for method, seconds in per_method.items():
+            steps = report.final_env_steps[task][method]
+            lines.append(
+                f"| {task} | {method} | {len(seconds)} | {steps:,.0f} | "
+                f"{np.median(seconds):.0f} | {min(seconds):.0f}-{max(seconds):.0f} |"
+            )
+    return lines
 
 
 def _images(figures: dict[str, str], names: list[str]) -> list[str]:
