@@ -137,10 +137,16 @@ def run_sweep(
     return progress.outcomes
 
 
+#: what a worker runs, imported once by the forkserver when the sweep starts: every run of a
+#: sweep then executes the code of the commit its ``versions.json`` records, even if the
+#: working tree changes while the sweep runs (``spawn`` re-imports from disk per run)
+WORKER_MODULES = ("benchmarks.executors", "benchmarks.runner", "et_agent.train")
+
+
 def _context() -> multiprocessing.context.BaseContext:
     if "forkserver" in multiprocessing.get_all_start_methods():
         context = multiprocessing.get_context("forkserver")
-        context.set_forkserver_preload(["benchmarks.runner"])
+        context.set_forkserver_preload(list(WORKER_MODULES))
         return context
     return multiprocessing.get_context("spawn")
 

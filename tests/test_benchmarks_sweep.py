@@ -263,3 +263,24 @@ def test_a_worker_killed_by_the_os_is_reported_as_failed(tmp_path):
     assert outcome.status == "failed"
     assert outcome.message == f"worker process exited with code {-signal.SIGKILL}"
     assert not (tmp_path / TASK / "bb-trpl" / "seed0" / "done").exists()
+
+
+def test_workers_run_the_code_imported_when_the_sweep_started(tmp_path):
+    """Local workers fork from a server that imported the harness and the trainer at the
+    start, so editing the working tree during a sweep does not change the runs' code."""
+    from benchmarks import executors
+
+    context = executors._context()
+    if context.get_start_method() != "forkserver":
+        pytest.skip("spawn re-imports per run: no snapshot without forkserver")
+    listing = tmp_path / "modules.txt"
+    code = (
+        "import sys, pathlib; "
+        f"pathlib.Path({str(listing)!r}).write_text('\\n'.join(sorted(sys.modules)))"
+    )
+    worker = context.Process(target=exec, args=(code,))
+    worker.start()
+    worker.join(timeout=120)
+    assert worker.exitcode == 0
+    loaded = set(listing.read_text().splitlines())
+    assert {"benchmarks.executors", "benchmarks.runner", "et_agent.train"} <= loaded
