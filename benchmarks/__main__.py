@@ -3,17 +3,19 @@
     python -m benchmarks run --methods bb-trpl ppo --tasks Reacher5d-dense --seeds 0 1 2 \\
         --env-steps 200000 [--eval-every 10000] [--eval-episodes 10] [--results DIR] \\
         [--set bb-trpl.episodes_per_iteration=38] [--workers N] [--executor local|ray] \\
-        [--ray-address ADDR] [--time-limit SECONDS]
+        [--ray-address ADDR] [--time-limit SECONDS] [--threads N]
     python -m benchmarks run --sweep benchmarks/sweeps/example.toml [--workers N] ...
     python -m benchmarks report RESULTS_DIR --out DIR [--reference et] [--threshold 0.5]
     python -m benchmarks list
 
-``run`` exits with 1 when a run failed, else 0 (interrupted runs continue on the next call).
+``run`` exits with 1 when a run failed, with 130 when the sweep was interrupted (Ctrl-C, or
+SIGTERM as a scheduler sends it: the runs stop, rerun the same command to resume), else 0.
 """
 
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from pathlib import Path
 
@@ -164,16 +166,25 @@ def main(argv: list[str] | None = None) -> int:
         specs = sweep.specs()
     except ValueError as error:
         parser.error(str(error))
-    outcomes = run_sweep(
-        specs,
-        results,
-        executor=args.executor,
-        workers=args.workers,
-        ray_address=args.ray_address,
-        time_limit=args.time_limit,
-        threads=args.threads,
-    )
+    signal.signal(signal.SIGTERM, _interrupt)  # a scheduler's stop request = Ctrl-C
+    try:
+        outcomes = run_sweep(
+            specs,
+            results,
+            executor=args.executor,
+            workers=args.workers,
+            ray_address=args.ray_address,
+            time_limit=args.time_limit,
+            threads=args.threads,
+        )
+    except KeyboardInterrupt:
+        print("sweep interrupted: rerun the same command to resume", file=sys.stderr)
+        return 130
     return 1 if any(o.status == "failed" for o in outcomes) else 0
+
+
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt(signal.Signals(signum).name)
 
 
 if __name__ == "__main__":

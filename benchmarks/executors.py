@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
 import time
 from collections.abc import Callable
 from multiprocessing.connection import wait
@@ -152,6 +153,8 @@ def _context() -> multiprocessing.context.BaseContext:
 
 
 def _child(spec, root, commit, threads, time_limit, pipe) -> None:
+    # a sweep started as a background job inherits SIGINT ignored; the worker must still stop
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     pipe.send(execute(spec, Path(root), commit=commit, threads=threads, time_limit=time_limit))
     pipe.close()
 
@@ -205,7 +208,10 @@ def _run_local(specs, root, workers, commit, time_limit, threads, progress: Swee
                 progress.finished(outcome)
     except KeyboardInterrupt:
         for process, _, spec, start in running.values():
-            process.join(timeout=30)  # the workers got the same SIGINT and stop at once
+            process.join(timeout=2)  # a Ctrl-C in the terminal reached the workers too
+            if process.is_alive():  # SIGTERM or SIGINT to this process only: pass it on
+                os.kill(process.pid, signal.SIGINT)
+                process.join(timeout=30)
             if process.is_alive():
                 process.terminate()
             progress.outcomes.append(

@@ -284,3 +284,39 @@ def test_workers_run_the_code_imported_when_the_sweep_started(tmp_path):
     assert worker.exitcode == 0
     loaded = set(listing.read_text().splitlines())
     assert {"benchmarks.executors", "benchmarks.runner", "et_agent.train"} <= loaded
+
+
+def test_sigterm_stops_the_sweep_and_its_workers(tmp_path):
+    """A scheduler's SIGTERM to the sweep alone stops its runs too (no orphan keeps writing),
+    also when the sweep runs as a background job with SIGINT ignored."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    root = tmp_path / "results"
+    argv = [sys.executable, "-m", "benchmarks", "run", "--methods", "bb-trpl", "--tasks", TASK]
+    argv += ["--seeds", "0", "--env-steps", str(10**7), "--eval-every", "1000"]
+    argv += ["--eval-episodes", "2", *TINY_BB_TRPL, "--results", str(root), "--workers", "1"]
+    sweep = subprocess.Popen(
+        argv,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)},
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
+    )
+    progress_csv = root / TASK / "bb-trpl" / "seed0" / "progress.csv"
+    deadline = time.monotonic() + 120
+    while not progress_csv.exists():
+        assert time.monotonic() < deadline and sweep.poll() is None, sweep.communicate()
+        time.sleep(0.1)
+    sweep.send_signal(signal.SIGTERM)
+    _, err = sweep.communicate(timeout=60)
+    assert sweep.returncode == 130, err
+    assert "sweep interrupted: rerun the same command to resume" in err
+    size = progress_csv.stat().st_size
+    time.sleep(3)  # an orphaned worker would append an evaluation every iteration
+    assert progress_csv.stat().st_size == size
+    assert not (progress_csv.parent / "done").exists()
