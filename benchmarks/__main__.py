@@ -5,7 +5,7 @@
         [--set bb-trpl.episodes_per_iteration=38] [--workers N] [--executor local|ray] \\
         [--ray-address ADDR] [--time-limit SECONDS] [--threads N]
     python -m benchmarks run --sweep benchmarks/sweeps/example.toml [--workers N] ...
-    python -m benchmarks report RESULTS_DIR --out DIR [--reference et] [--threshold 0.5]
+    python -m benchmarks report RESULTS_DIR --out DIR [--reference et] [--threshold 0.5 ...]
     python -m benchmarks list
 
 ``run`` exits with 1 when a run failed, with 130 when the sweep was interrupted (Ctrl-C, or
@@ -76,9 +76,11 @@ def _parser() -> argparse.ArgumentParser:
     )
     report.add_argument(
         "--threshold",
+        dest="thresholds",
         type=float,
-        default=0.5,
-        help="normalised score for env-steps-to-threshold (default 0.5)",
+        nargs="+",
+        default=[0.5],
+        help="normalised score(s) for env-steps-to-threshold tables (default 0.5)",
     )
     report.add_argument("--reps", type=int, default=2000, help="bootstrap replications")
     report.add_argument("--seed", type=int, default=0, help="bootstrap seed")
@@ -150,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
 
         config = ReportConfig(
             reference=args.reference,
-            threshold=args.threshold,
+            thresholds=tuple(args.thresholds),
             reps=args.reps,
             seed=args.seed,
             points=args.points,

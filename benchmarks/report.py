@@ -11,8 +11,8 @@ Agarwal et al. (2021) through rliable, on the scores of :mod:`benchmarks.scores`
 - sample-efficiency curves: each run's score carried forward from its last evaluation at or
   before each point of a grid of ``points`` env-step counts from 0 to the task's largest
   budget; per method, IQM +- CI up to its smallest budget;
-- env steps to threshold: the first grid point where a method's IQM curve reaches
-  ``threshold``, and per baseline the ratio baseline / reference (``"not reached"`` and
+- env steps to threshold: for each of ``thresholds``, the first grid point where a method's
+  IQM curve reaches it, and per baseline the ratio baseline / reference (``"not reached"`` and
   lower bounds where a curve never gets there);
 - probability of improvement of the reference method over each baseline
   (``metrics.probability_of_improvement``, independent stratified bootstrap CI);
@@ -59,7 +59,7 @@ class ReportConfig:
     Attributes:
         reference: the method compared against every other (probability of improvement,
             env-steps ratios); skipped, with a note, if it has no runs.
-        threshold: score that the env-steps-to-threshold table looks for.
+        thresholds: scores that the env-steps-to-threshold tables look for (one table each).
         reps: bootstrap replications per estimate.
         seed: NumPy seed set before every estimate.
         points: env-step grid points of the curves.
@@ -69,7 +69,7 @@ class ReportConfig:
     """
 
     reference: str = "et"
-    threshold: float = 0.5
+    thresholds: tuple[float, ...] = (0.5,)
     reps: int = 2000
     seed: int = 0
     points: int = 41
@@ -78,8 +78,10 @@ class ReportConfig:
     def __post_init__(self) -> None:
         if self.reps < 1 or self.points < 2:
             raise ValueError(f"ReportConfig: reps must be >= 1 and points >= 2, got {self}")
-        if not math.isfinite(self.threshold):
-            raise ValueError(f"ReportConfig: threshold must be finite, got {self.threshold}")
+        if not self.thresholds or not all(map(math.isfinite, self.thresholds)):
+            raise ValueError(
+                f"ReportConfig: thresholds must be finite, at least one, got {self.thresholds}"
+            )
         if any(steps < 0 for steps in self.at_steps):
             raise ValueError(f"ReportConfig: at_steps must be >= 0, got {self.at_steps}")
 
@@ -131,7 +133,10 @@ class Report:
     aggregate_tasks: list[str] = field(default_factory=list)
     aggregate: dict[str, Estimate] = field(default_factory=dict)
     curves: dict[str, dict[str, Curve]] = field(default_factory=dict)  # task or AGGREGATE
-    steps_to_threshold: dict[str, dict[str, float | None]] = field(default_factory=dict)
+    # threshold -> task or AGGREGATE -> method -> env steps (None: not reached)
+    steps_to_threshold: dict[float, dict[str, dict[str, float | None]]] = field(
+        default_factory=dict
+    )
     # task -> method -> env steps -> IQM score at that budget
     scores_at: dict[str, dict[str, dict[int, Estimate]]] = field(default_factory=dict)
     improvement: dict[str, Estimate] = field(default_factory=dict)  # baseline -> P(ref > it)
@@ -367,9 +372,10 @@ def _aggregate(report: Report, runs: list[Run], methods: list[str], config: Repo
 
 
 def _thresholds(report: Report, config: ReportConfig) -> None:
-    for name, curves in report.curves.items():
-        report.steps_to_threshold[name] = {
-            method: first_reaching(curve, config.threshold) for method, curve in curves.items()
+    for threshold in config.thresholds:
+        report.steps_to_threshold[threshold] = {
+            name: {method: first_reaching(curve, threshold) for method, curve in curves.items()}
+            for name, curves in report.curves.items()
         }
 
 
@@ -392,9 +398,10 @@ def _improvement(report: Report, runs: list[Run], methods: list[str], config: Re
             report.improvement[method] = _estimate([x, y], improvement, config)
 
 
-def threshold_ratio(report: Report, name: str, method: str) -> str:
-    """``method``'s env steps to threshold divided by the reference's, as text."""
-    steps = report.steps_to_threshold[name]
+def threshold_ratio(report: Report, threshold: float, name: str, method: str) -> str:
+    """``method``'s env steps to ``threshold`` on curve ``name`` divided by the
+    reference's, as text."""
+    steps = report.steps_to_threshold[threshold][name]
     reference = report.config.reference
     if reference not in steps:
         return "no reference runs"
@@ -441,7 +448,8 @@ def _figures(report: Report, out: Path, palette: dict) -> dict[str, str]:
             ax.fill_between(
                 curve.env_steps, curve.low, curve.high, color=palette[method], alpha=0.2
             )
-        ax.axhline(report.config.threshold, color="grey", ls=":", lw=1)
+        for threshold in report.config.thresholds:
+            ax.axhline(threshold, color="grey", ls=":", lw=1)
         kind = "normalised score" if name == AGGREGATE else score_kind(get_task(name))
         lowest = min(min(curve.low) for curve in curves.values())
         if kind != "raw return" and lowest < SCORE_AXIS_FLOOR:
@@ -583,22 +591,27 @@ def _markdown(report: Report, figures: dict[str, str]) -> str:
         "",
     ]
     lines += _images(figures, [f"curves_{name}" for name in report.curves])
-    lines += [
-        f"## Env steps to a score of {config.threshold}",
-        "",
-        f"First grid point where the IQM curve reaches {config.threshold}; ratio = the "
-        f"method's env steps / {config.reference}'s (> x: the method never reaches it, so "
-        "x is a lower bound).",
-        "",
-        f"| curve | method | env steps | ratio to {config.reference} |",
-        "|---|---|---|---|",
-    ]
-    for name, steps in report.steps_to_threshold.items():
-        for method, value in steps.items():
-            shown = "not reached" if value is None else f"{value:.0f}"
-            ratio = "" if method == config.reference else threshold_ratio(report, name, method)
-            lines.append(f"| {name} | {method} | {shown} | {ratio} |")
-    lines.append("")
+    for threshold, per_curve in report.steps_to_threshold.items():
+        lines += [
+            f"## Env steps to a score of {threshold:g}",
+            "",
+            f"First grid point where the IQM curve reaches {threshold:g}; ratio = the "
+            f"method's env steps / {config.reference}'s (> x: the method never reaches it, so "
+            "x is a lower bound).",
+            "",
+            f"| curve | method | env steps | ratio to {config.reference} |",
+            "|---|---|---|---|",
+        ]
+        for name, steps in per_curve.items():
+            for method, value in steps.items():
+                shown = "not reached" if value is None else f"{value:.0f}"
+                ratio = (
+                    ""
+                    if method == config.reference
+                    else threshold_ratio(report, threshold, name, method)
+                )
+                lines.append(f"| {name} | {method} | {shown} | {ratio} |")
+        lines.append("")
     if report.improvement:
         lines += [
             f"## Probability of improvement of {config.reference}",

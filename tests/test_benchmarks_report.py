@@ -19,7 +19,7 @@ from benchmarks.tasks import get_task
 REACHER, BOX, HOPPER = "Reacher5d-dense", "BoxPush-dense", "HopperJump-markov"
 SEEDS = range(5)
 STEPS = np.arange(0, 10_001, 1000)
-CONFIG = ReportConfig(reference="et", threshold=0.5, reps=200, seed=7, points=41)
+CONFIG = ReportConfig(reference="et", thresholds=(0.5, 0.85), reps=200, seed=7, points=41)
 #: method -> score at env steps s: et saturates at 2000, bb-trpl at 10000, ppo stays low
 CURVES = {
     "et": lambda s: 0.9 * np.minimum(1.0, s / 2000),
@@ -122,16 +122,19 @@ def test_iqm_and_cis_equal_direct_rliable_calls(results, report):
 
 
 def test_env_steps_to_threshold_and_ratios(results, report):
-    steps = report.steps_to_threshold[REACHER]
+    steps = report.steps_to_threshold[0.5][REACHER]
     assert steps == {"bb-trpl": 6000.0, "et": 2000.0, "ppo": None}
-    assert threshold_ratio(report, REACHER, "bb-trpl") == "3"
-    assert threshold_ratio(report, REACHER, "ppo") == "> 5 (not reached within 10000 steps)"
-    assert report.steps_to_threshold["aggregate"]["et"] == 2000.0
+    assert threshold_ratio(report, 0.5, REACHER, "bb-trpl") == "3"
+    assert threshold_ratio(report, 0.5, REACHER, "ppo") == "> 5 (not reached within 10000 steps)"
+    assert report.steps_to_threshold[0.5]["aggregate"]["et"] == 2000.0
+    # 0.85 = 0.9 s / 10,000 at s = 9444: bb-trpl's first evaluation above it is at 10,000
+    assert report.steps_to_threshold[0.85][REACHER]["et"] == 2000.0
+    assert report.steps_to_threshold[0.85][REACHER]["bb-trpl"] == 10_000.0
     no_reference = build_report(results, ReportConfig(reference="sac", reps=20))
-    assert threshold_ratio(no_reference, REACHER, "ppo") == "no reference runs"
+    assert threshold_ratio(no_reference, 0.5, REACHER, "ppo") == "no reference runs"
     assert any("'sac' has no finished runs" in note for note in no_reference.notes)
-    unreachable = build_report(results, ReportConfig(threshold=2.0, reps=20))
-    assert threshold_ratio(unreachable, REACHER, "ppo") == "n/a (et does not reach it)"
+    unreachable = build_report(results, ReportConfig(thresholds=(2.0,), reps=20))
+    assert threshold_ratio(unreachable, 2.0, REACHER, "ppo") == "n/a (et does not reach it)"
 
 
 def test_unfinished_runs_and_raw_scores_are_left_out(report):
@@ -147,7 +150,9 @@ def test_the_report_files(results, report, tmp_path):
     assert "commit: test-commit" in text and "## Aggregate over tasks" in text
     assert f"| et | {report.aggregate['et']} |" in text
     data = json.loads((tmp_path / "out" / "report.json").read_text())
-    assert data["config"]["seed"] == 7 and data["steps_to_threshold"][REACHER]["et"] == 2000.0
+    assert (
+        data["config"]["seed"] == 7 and data["steps_to_threshold"]["0.5"][REACHER]["et"] == 2000.0
+    )
     for name in (
         "curves_Reacher5d-dense",
         "curves_BoxPush-dense",
