@@ -168,7 +168,7 @@ def main(argv: list[str] | None = None) -> int:
         specs = sweep.specs()
     except ValueError as error:
         parser.error(str(error))
-    signal.signal(signal.SIGTERM, _interrupt)  # a scheduler's stop request = Ctrl-C
+    previous = signal.signal(signal.SIGTERM, _interrupt)  # a scheduler's stop = Ctrl-C
     try:
         outcomes = run_sweep(
             specs,
@@ -182,6 +182,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("sweep interrupted: rerun the same command to resume", file=sys.stderr)
         return 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     return 1 if any(o.status == "failed" for o in outcomes) else 0
 
 

@@ -119,6 +119,15 @@ class Curve:
     high: list[float]
 
 
+@dataclass(frozen=True)
+class WallClock:
+    """How long the runs of one method on one task took: ``seconds`` per run (seed order,
+    ``wall_s`` of its last evaluation) for ``env_steps`` (the largest run's final count)."""
+
+    env_steps: float
+    seconds: list[float]
+
+
 @dataclass
 class Report:
     """Everything the report shows (also written as ``report.json``)."""
@@ -142,9 +151,7 @@ class Report:
     improvement: dict[str, Estimate] = field(default_factory=dict)  # baseline -> P(ref > it)
     profile_taus: list[float] = field(default_factory=list)
     profiles: dict[str, Curve] = field(default_factory=dict)
-    # task -> method -> wall-clock seconds of each run (in seed order), from progress.csv
-    wall_clock: dict[str, dict[str, list[float]]] = field(default_factory=dict)
-    final_env_steps: dict[str, dict[str, float]] = field(default_factory=dict)  # largest
+    wall_clock: dict[str, dict[str, WallClock]] = field(default_factory=dict)  # task -> method
 
 
 # ------------------------------------------------------------------------------ loading
@@ -317,11 +324,9 @@ def build_report(root: Path, config: ReportConfig) -> Report:
             if curve is not None:
                 report.curves[task][method] = curve
             report.scores_at.setdefault(task, {})[method] = _scores_at(method_runs, config)
-            report.wall_clock.setdefault(task, {})[method] = [
-                float(r.progress["wall_s"].iloc[-1]) for r in method_runs
-            ]
-            report.final_env_steps.setdefault(task, {})[method] = max(
-                float(r.progress["env_steps"].iloc[-1]) for r in method_runs
+            report.wall_clock.setdefault(task, {})[method] = WallClock(
+                env_steps=max(float(r.progress["env_steps"].iloc[-1]) for r in method_runs),
+                seconds=[float(r.progress["wall_s"].iloc[-1]) for r in method_runs],
             )
 
     common = [t for t in tasks if set(report.runs[t]) == set(methods)]
@@ -649,10 +654,10 @@ def _wall_clock_lines(report: Report) -> list[str]:
         "|---|---|---|---|---|---|",
     ]
     for task, per_method in report.wall_clock.items():
-        for method, seconds in per_method.items():
-            steps = report.final_env_steps[task][method]
+        for method, clock in per_method.items():
+            seconds = clock.seconds
             lines.append(
-                f"| {task} | {method} | {len(seconds)} | {steps:,.0f} | "
+                f"| {task} | {method} | {len(seconds)} | {clock.env_steps:,.0f} | "
                 f"{np.median(seconds):.0f} | {min(seconds):.0f}-{max(seconds):.0f} |"
             )
     return lines

@@ -214,8 +214,8 @@ def test_far_negative_scores_stay_in_the_tables_and_off_the_profile_axis(tmp_pat
 
 def test_wall_clock_per_run_comes_from_the_last_evaluation(results, report, tmp_path):
     # write_run records wall_s = env_steps / 100: every run ends at 100 s after 10,000 steps
-    assert report.wall_clock[REACHER]["et"] == [100.0] * len(SEEDS)
-    assert report.final_env_steps[REACHER]["et"] == 10_000
+    assert report.wall_clock[REACHER]["et"].seconds == [100.0] * len(SEEDS)
+    assert report.wall_clock[REACHER]["et"].env_steps == 10_000
     text = write_report(results, tmp_path / "out", CONFIG).read_text()
     assert "## Wall clock per run" in text
     assert f"| {REACHER} | et | {len(SEEDS)} | 10,000 | 100 | 100-100 |" in text
