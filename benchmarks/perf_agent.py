@@ -35,7 +35,8 @@ from pathlib import Path
 
 import torch
 
-from benchmarks.provenance import command_line, header, write_atomic
+from benchmarks.provenance import command_line, header
+from et_agent.checkpoint import write_text_atomic
 from et_agent.gaussian import Gaussian
 from et_agent.trust_region import (
     PROJECTIONS,
@@ -234,7 +235,7 @@ def main(argv: list[str] | None = None) -> None:
         title, run = SECTIONS[name]
         report = f"{header(title, command)}\n{run(args)}"
         path = args.out_dir / f"perf_{name}.md"
-        write_atomic(path, report)
+        write_text_atomic(path, report)
         print(f"\n{report}\nwritten to {path}")
 
 

@@ -22,7 +22,8 @@ import mujoco
 import numpy as np
 
 import et_envs
-from benchmarks.provenance import command_line, header, write_atomic
+from benchmarks.provenance import command_line, header
+from et_agent.checkpoint import write_text_atomic
 from et_envs.episodic import make_episodic_vec
 
 STEP_TARGET, EPISODE_TARGET = 1.5, 1.3
@@ -173,7 +174,7 @@ def main(argv: list[str] | None = None) -> None:
             flush=True,
         )
     report = render(step_rows, episodic_rows, command_line("benchmarks.perf_envs"))
-    write_atomic(args.out, report)
+    write_text_atomic(args.out, report)
     print(f"\n{report}\nwritten to {args.out}")
 
 

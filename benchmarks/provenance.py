@@ -76,11 +76,3 @@ def header(title: str, command: str) -> str:
         f"- command: `{command}`\n- machine: {machine()}\n- versions: {pinned}\n"
         f"- commit: {git_commit()}\n- date: {stamp}\n"
     )
-
-
-def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file and a rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)

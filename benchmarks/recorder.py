@@ -30,9 +30,9 @@ from collections.abc import Callable
 from pathlib import Path
 
 from benchmarks.evaluation import COLUMNS
-from benchmarks.provenance import write_atomic
 from benchmarks.spec import RunSpec
 from benchmarks.tasks import Task, get_task
+from et_agent.checkpoint import write_text_atomic
 
 PROGRESS = "progress.csv"
 CHECKPOINT = "checkpoint"
@@ -96,7 +96,7 @@ class ProgressLog:
         writer = csv.DictWriter(buffer, fieldnames=self.columns, lineterminator="\n")
         writer.writeheader()
         writer.writerows({k: repr(v) for k, v in row.items()} for row in self.rows)
-        write_atomic(self.path, buffer.getvalue())
+        write_text_atomic(self.path, buffer.getvalue())
 
 
 class Checkpoints:

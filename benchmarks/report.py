@@ -43,6 +43,7 @@ from benchmarks import provenance
 from benchmarks.runner import CONFIG, DONE
 from benchmarks.scores import REFERENCE_RETURNS, score_kind, scores
 from benchmarks.tasks import get_task
+from et_agent.checkpoint import write_text_atomic
 
 REPORT = "report.md"
 AGGREGATE = "aggregate"
@@ -437,8 +438,8 @@ def write_report(root: Path, out: Path, config: ReportConfig | None = None) -> P
     )
     figures = _figures(report, out, palette)
     text = _markdown(report, figures)
-    provenance.write_atomic(out / REPORT, text)
-    provenance.write_atomic(out / "report.json", json.dumps(asdict(report), indent=2) + "\n")
+    write_text_atomic(out / REPORT, text)
+    write_text_atomic(out / "report.json", json.dumps(asdict(report), indent=2) + "\n")
     return out / REPORT
 
 

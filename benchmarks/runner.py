@@ -33,6 +33,7 @@ from benchmarks.recorder import PROGRESS, ProgressLog, RunInterrupted, progress_
 from benchmarks.recorder import set_time_limit as _set_time_limit
 from benchmarks.spec import RunSpec
 from benchmarks.tasks import get_task
+from et_agent.checkpoint import write_text_atomic
 
 DONE, CONFIG, VERSIONS, ERROR, LOG = "done", "config.json", "versions.json", "error.txt", "log.txt"
 #: outcome statuses: finished now, finished before, raised, stopped at a checkpoint
@@ -106,12 +107,12 @@ def execute(
         message = str(error) or type(error).__name__
         return RunOutcome(spec, "interrupted", message, time.monotonic() - start)
     except Exception as error:  # a failing run is reported, it does not stop the sweep
-        provenance.write_atomic(run_dir / ERROR, traceback.format_exc())
+        write_text_atomic(run_dir / ERROR, traceback.format_exc())
         message = f"{type(error).__name__}: {error}"
         return RunOutcome(spec, "failed", message, time.monotonic() - start)
     (run_dir / ERROR).unlink(missing_ok=True)
     marker = {"finished": _now(), "env_steps": final["env_steps"], "wall_s": final["wall_s"]}
-    provenance.write_atomic(run_dir / DONE, json.dumps(marker) + "\n")
+    write_text_atomic(run_dir / DONE, json.dumps(marker) + "\n")
     return RunOutcome(spec, "done", seconds=time.monotonic() - start)
 
 
@@ -131,7 +132,7 @@ def _write_config(run_dir: Path, config: dict) -> None:
                 "run, or use another results directory"
             )
         return
-    provenance.write_atomic(path, json.dumps(config, indent=2) + "\n")
+    write_text_atomic(path, json.dumps(config, indent=2) + "\n")
 
 
 def _record_attempt(run_dir: Path, commit: str) -> None:
@@ -145,7 +146,7 @@ def _record_attempt(run_dir: Path, commit: str) -> None:
             "machine": provenance.machine(),
         }
     )
-    provenance.write_atomic(path, json.dumps(record, indent=2) + "\n")
+    write_text_atomic(path, json.dumps(record, indent=2) + "\n")
 
 
 def _final_row(spec: RunSpec, run_dir: Path) -> dict[str, float]:

@@ -8,13 +8,13 @@ world model nor the training code: only the policy network of :mod:`et_agent.pol
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 
+from et_agent.checkpoint import atomic_write
 from et_agent.policy import GaussianPolicy, PolicyConfig
 
 WEIGHTS_FILE, META_FILE = "policy.safetensors", "policy.json"
@@ -36,9 +36,7 @@ def save_policy(out_dir: Path, policy: GaussianPolicy, task: str) -> Path:
         (WEIGHTS_FILE, lambda p: save_file(tensors, str(p))),
         (META_FILE, lambda p: p.write_text(json.dumps(meta, indent=2) + "\n")),
     ):
-        tmp = out_dir / f".{name}.tmp{os.getpid()}"
-        write(tmp)
-        os.replace(tmp, out_dir / name)
+        atomic_write(out_dir / name, write)
     return out_dir / WEIGHTS_FILE
 
 

@@ -10,6 +10,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402 - after choosing the headless backend
 
+from et_agent.checkpoint import atomic_write  # noqa: E402
+
 
 def plot_learning_curve(rows: list[dict[str, float]], path: Path, title: str) -> None:
     """Evaluation return (and success rate, where defined) against env steps, saved as PNG."""
@@ -27,7 +29,5 @@ def plot_learning_curve(rows: list[dict[str, float]], path: Path, title: str) ->
     for ax in axes.flat:
         ax.grid(alpha=0.3)
     fig.tight_layout()
-    tmp = Path(path).with_name(f".{Path(path).name}.tmp.png")
-    fig.savefig(tmp, dpi=110)
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
     plt.close(fig)
-    tmp.replace(path)

@@ -23,6 +23,7 @@ returns, recorded states, ``info``): it knows nothing about MuJoCo.
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import time
@@ -35,7 +36,12 @@ import torch
 from tqdm.auto import tqdm
 
 from et_agent.buffer import EpisodeBatch, EpisodeBuffer
-from et_agent.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from et_agent.checkpoint import (
+    CheckpointError,
+    load_checkpoint,
+    save_checkpoint,
+    write_text_atomic,
+)
 from et_agent.config import TrainConfig, config_from_dict, config_to_dict
 from et_agent.deploy import save_policy
 from et_agent.imagination import policy_loss
@@ -371,18 +377,15 @@ def _write_csv(path: Path, rows: list[dict[str, float]]) -> None:
     columns: list[str] = []
     for row in rows:
         columns += [key for key in row if key not in columns]
-    tmp = path.with_name(f".{path.name}.tmp")
-    with tmp.open("w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=columns, restval="")
-        writer.writeheader()
-        writer.writerows(rows)
-    tmp.replace(path)
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=columns, restval="")
+    writer.writeheader()
+    writer.writerows(rows)
+    write_text_atomic(path, buffer.getvalue())
 
 
 def _write_json(path: Path, data: dict[str, Any]) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
-    tmp.replace(path)
+    write_text_atomic(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
 
 
 def _tensorboard_writer(out_dir: Path):
