@@ -1,14 +1,23 @@
-"""BoxPush: model, IK reset, reward functions by hand, context distribution, success logic."""
+"""BoxPush: model (reference dynamics), reset, reward functions by hand, contexts, success."""
 
 import gymnasium
 import mujoco
 import numpy as np
 import pytest
 
-from et_envs.kinematics import solve_ik
-from et_envs.scenes.box_push import Q_MAX, Q_MIN, U_MAX
+from et_envs.scenes.box_push import (
+    BOX_REST_Z,
+    DEFAULT_FRICTION,
+    INERTIALS,
+    JOINT_RANGES,
+    Q_MAX,
+    Q_MIN,
+    TABLE_TOP,
+    U_MAX,
+)
 from et_envs.tasks.box_push import (
     QD_MAX,
+    RESET_QPOS,
     STATE_DIM,
     box_push_reward_terms,
     box_push_success,
@@ -17,8 +26,8 @@ from et_envs.tasks.box_push import (
 )
 
 IDS = ("ET/BoxPush-dense-v0", "ET/BoxPush-sparse-v0")
-JOINTS = [f"joint{i}" for i in range(1, 8)]
-GOAL_AT_START = np.array([0.4, 0.3, -0.01, 1.0, 0.0, 0.0, 0.0])
+Z = BOX_REST_Z
+GOAL_AT_START = np.array([0.4, 0.3, Z, 1.0, 0.0, 0.0, 0.0])
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
 
 
@@ -28,9 +37,9 @@ def env():
 
 
 def resting_state(
-    box=(0.4, 0.3, -0.01),
+    box=(0.4, 0.3, Z),
     box_quat=(1, 0, 0, 0),
-    tip=(0.4, 0.3, 0.2),
+    tip=(0.4, 0.3, Z + 0.21),
     rod_quat=(0, 1, 0, 0),
     q=None,
     qd=None,
@@ -59,11 +68,71 @@ def test_model_constants(env):
     assert m.nu == 7 and m.nq == 14 and m.nv == 13 and m.nmocap == 1
     np.testing.assert_array_equal(m.actuator_ctrlrange[:, 1], U_MAX)
     np.testing.assert_array_equal(m.actuator_gear[:, 0], 1.0)
-    np.testing.assert_array_equal(m.jnt_range[:7], np.stack([Q_MIN, Q_MAX], axis=1))
-    assert (m.dof_damping[:7] <= 5).all() and (m.dof_armature[:7] == 0).all()
+    np.testing.assert_array_equal(m.jnt_range[:7], JOINT_RANGES)
+    assert m.jnt_limited[:7].all()
+    assert (m.dof_damping[:7] == 0).all() and (m.dof_armature[:7] == 0).all()
     assert (m.body_gravcomp == 0).all()
     assert env.observation_space.shape == (28,) and env.action_space.shape == (7,)
     assert env.state_dim == 28 and env.context_space.shape == (7,)
+
+
+def test_damping_and_armature_are_kwargs():
+    m = gymnasium.make(IDS[0], joint_damping=[2.0] * 7, joint_armature=[0.1] * 7).unwrapped.model
+    np.testing.assert_array_equal(m.dof_damping[:7], 2.0)
+    np.testing.assert_array_equal(m.dof_armature[:7], 0.1)
+
+
+def inertia_tensor(quat, diagonal):
+    """The inertia tensor (3, 3) of principal moments ``diagonal`` on axes rotated by ``quat``."""
+    rotation = np.empty(9)
+    mujoco.mju_quat2Mat(rotation, np.asarray(quat, float) / np.linalg.norm(quat))
+    rotation = rotation.reshape(3, 3)
+    return rotation @ np.diag(diagonal) @ rotation.T
+
+
+@pytest.mark.parametrize("finger_joints", [False, True])
+def test_every_body_has_the_reference_inertial_parameters(finger_joints):
+    m = gymnasium.make(IDS[0], finger_joints=finger_joints).unwrapped.model
+    arm = [m.body(i).name for i in range(m.nbody) if m.body(i).name not in ("world", "box", "goal")]
+    assert sorted(arm) == sorted(INERTIALS)
+    for name, expected in INERTIALS.items():
+        body = m.body(name).id
+        assert m.body_mass[body] == expected.mass, name
+        np.testing.assert_array_equal(m.body_ipos[body], expected.pos, err_msg=name)
+        # MuJoCo may re-order or rotate principal axes: compare the tensors, in the body frame
+        np.testing.assert_allclose(
+            inertia_tensor(m.body_iquat[body], m.body_inertia[body]),
+            inertia_tensor(expected.quat, expected.diaginertia),
+            rtol=0,
+            atol=1e-12,
+            err_msg=name,
+        )
+
+
+def test_flange_hand_and_fingers_are_placed_as_in_the_reference():
+    m = gymnasium.make(IDS[0], finger_joints=True).unwrapped.model
+    tree = {
+        "link8": ("link7", (0, 0, 0.107), (1, 0, 0, 0)),
+        "hand": ("link8", (0, 0, 0), (0.92388, 0, 0, -0.382683)),
+        "left_finger": ("hand", (0, 0, 0.0584), (1, 0, 0, 0)),
+        "right_finger": ("hand", (0, 0, 0.0584), (1, 0, 0, 0)),
+        "left_finger_tip": ("left_finger", (0, 0.0085, 0.056), (1, 0, 0, 0)),
+        "right_finger_tip": ("right_finger", (0, -0.0085, 0.056), (1, 0, 0, 0)),
+    }
+    for name, (parent, pos, quat) in tree.items():
+        body = m.body(name).id
+        assert m.body(int(m.body_parentid[body])).name == parent
+        np.testing.assert_allclose(m.body_pos[body], pos, atol=1e-12, err_msg=name)
+        np.testing.assert_allclose(m.body_quat[body], np.divide(quat, np.linalg.norm(quat)))
+    for name, axis in (("finger_joint1", 1.0), ("finger_joint2", -1.0)):
+        joint = m.joint(name)
+        assert int(joint.type[0]) == int(mujoco.mjtJoint.mjJNT_SLIDE)
+        np.testing.assert_array_equal(joint.axis, [0, axis, 0])
+        np.testing.assert_array_equal(joint.range, [0, 0.04])
+        assert m.dof_damping[joint.dofadr[0]] == 10.0
+    assert m.nq == 16 and m.nu == 7
+    welded = gymnasium.make(IDS[0]).unwrapped.model
+    assert welded.njnt == 8  # 7 arm hinges and the box's free joint
 
 
 def test_rod_and_sites_on_the_hand_axis(env):
@@ -80,6 +149,17 @@ def test_rod_and_sites_on_the_hand_axis(env):
     assert int(m.geom_type[rod]) == int(mujoco.mjtGeom.mjGEOM_CYLINDER)
     np.testing.assert_allclose(m.geom_size[rod, :2], [0.01, 0.15])
     np.testing.assert_allclose(m.geom_pos[rod], [0, 0, 0.075], atol=1e-12)
+    assert m.geom_bodyid[rod] == hand
+
+
+def test_kitchen_meshes_give_looks_and_collisions(env):
+    m = env.model
+    meshes = {m.mesh(int(m.geom_dataid[g])).name: g for g in np.flatnonzero(m.geom_dataid >= 0)}
+    assert {f"link{i}_col" for i in range(8)} | {"hand_col", "hand_viz"} <= set(meshes)
+    assert m.geom_bodyid[meshes["hand_col"]] == m.body("hand").id
+    for side in ("left", "right"):
+        finger = m.geom_bodyid == m.body(f"{side}_finger").id
+        assert (m.geom_contype[finger] == 1).sum() == 13  # the kitchen's capsules and pad
 
 
 def test_box_tray_table_and_goal_marker(env):
@@ -88,12 +168,16 @@ def test_box_tray_table_and_goal_marker(env):
     plate = m.geom("box_plate").id
     assert m.body_mass[box] == pytest.approx(2.004)
     np.testing.assert_allclose(m.geom_size[plate], [0.05, 0.05, 0.01])
-    assert m.geom_friction[plate, 0] == 0.3
+    np.testing.assert_array_equal(m.geom_friction[plate], [0.3, *DEFAULT_FRICTION[1:]])
+    assert m.geom_priority[plate] == 1
     walls = [m.geom(f"box_wall_{s}").id for s in ("px", "nx", "py", "ny")]
     assert all(2 * m.geom_size[w, 2] == pytest.approx(0.09) for w in walls)
+    np.testing.assert_array_equal(m.geom_friction[walls], [DEFAULT_FRICTION] * 4)
+    np.testing.assert_array_equal(m.geom_priority[walls], 0)
     table = m.geom("table").id
     top = m.geom_pos[table, 2] + m.geom_size[table, 2]
-    assert top == pytest.approx(-0.02)
+    assert top == pytest.approx(-0.019, abs=1e-12) and TABLE_TOP == -0.019
+    assert BOX_REST_Z == pytest.approx(TABLE_TOP + 0.01, abs=1e-15)
     np.testing.assert_allclose(m.geom_pos[table, :2] - m.geom_size[table, :2], [-0.29, -0.98])
     np.testing.assert_allclose(m.geom_pos[table, :2] + m.geom_size[table, :2], [0.69, 0.98])
     goal_geoms = m.geom_bodyid == m.body("goal").id
@@ -103,7 +187,7 @@ def test_box_tray_table_and_goal_marker(env):
 
 def test_box_slides_with_friction_0_3(env):
     m, d = env.model, mujoco.MjData(env.model)
-    d.qpos[:7], d.qpos[7:14] = env.reset_qpos, [0.4, -0.3, -0.01, 1, 0, 0, 0]
+    d.qpos[:7], d.qpos[7:14] = env.reset_qpos, [0.4, -0.3, Z, 1, 0, 0, 0]
     mujoco.mj_forward(m, d)
     d.qvel[7] = 0.5
     for _ in range(250):
@@ -111,7 +195,7 @@ def test_box_slides_with_friction_0_3(env):
         mujoco.mj_step(m, d)
     # stopping distance v² / (2 μ g) on the table
     assert d.qpos[7] - 0.4 == pytest.approx(0.25 / (2 * 0.3 * 9.81), abs=2e-3)
-    assert d.qpos[9] == pytest.approx(-0.01, abs=5e-4)
+    assert d.qpos[9] == pytest.approx(Z, abs=5e-4)
 
 
 def test_rod_pushes_the_box(env):
@@ -120,78 +204,62 @@ def test_rod_pushes_the_box(env):
     rod = env.model.geom("push_rod").id
     touched = False
     for _ in range(50):
-        obs, *_ = env.step(np.array([-1.0, 0, 0, 0, 0, 0, 0]))
+        obs, *_ = env.step(np.array([0, 0, 0, -0.3, 0, 0, 0]))  # the elbow pushes
         pairs = [(c.geom1, c.geom2) for c in env.data.contact[: env.data.ncon]]
         touched |= any(rod in p and (set(p) & box_geoms) for p in pairs)
     assert touched
     assert np.linalg.norm(obs[14:16] - [0.4, 0.3]) > 0.02
 
 
-# ---------------------------------------------------------------- IK and reset
+# ---------------------------------------------------------------- reset
 
 
-def test_ik_reset_puts_rod_tip_above_box_pointing_down(env):
+def test_reset_is_the_reference_configuration(env):
     obs, _ = env.reset(seed=3)
-    tip, rod_quat = env._states[0, 21:24], env._states[0, 24:28]
-    assert np.linalg.norm(tip - [0.4, 0.3, -0.01 + 0.15 - 0.095]) < 1e-3  # spec: < 2 cm
-    assert rotation_distance(rod_quat, np.array([0.0, 1.0, 0.0, 0.0])) < 1e-3
-    np.testing.assert_array_equal(obs[:7], env.reset_qpos)  # the cached IK solution
+    m, d = env.model, env.data
+    np.testing.assert_array_equal(obs[:7], RESET_QPOS)
+    np.testing.assert_array_equal(env.reset_qpos, RESET_QPOS)
+    tool, tip = d.site_xpos[m.site("tool_point").id], env._states[0, 21:24]
+    assert np.linalg.norm(tool - [0.4, 0.3, 0.14]) < 1e-4
+    assert np.linalg.norm(tip - [0.4, 0.3, 0.045]) < 1e-4
+    assert rotation_distance(env._states[0, 24:28], np.array([0.0, 1.0, 0.0, 0.0])) < 1e-2
     np.testing.assert_array_equal(obs[7:14], 0.0)
-    np.testing.assert_array_equal(obs[14:21], [0.4, 0.3, -0.01, 1, 0, 0, 0])
+    np.testing.assert_array_equal(obs[14:21], [0.4, 0.3, Z, 1, 0, 0, 0])
     assert (obs[:7] >= Q_MIN).all() and (obs[:7] <= Q_MAX).all()
-    pairs = {
-        frozenset(env.model.geom(g).name for g in (c.geom1, c.geom2)) for c in env.data.contact
-    }
+    pairs = {frozenset(m.geom(g).name for g in (c.geom1, c.geom2)) for c in d.contact}
     assert pairs == {frozenset(("table", "box_plate"))}  # the rod does not touch the box
 
 
-def test_gravity_compensation_holds_the_arm_at_rest(env):
+@pytest.mark.parametrize("finger_joints", [False, True])
+def test_one_second_at_rest_under_gravity_compensation(finger_joints):
+    env = gymnasium.make(IDS[0], finger_joints=finger_joints).unwrapped
     obs, _ = env.reset(seed=0)
-    q0 = obs[:7].copy()
-    for _ in range(20):
+    start = env._states[0].copy()
+    for _ in range(50):  # 1 s of zero action: torques = qfrc_bias
         obs, *_ = env.step(np.zeros(7))
-    np.testing.assert_allclose(obs[:7], q0, atol=1e-6)
+    states = env._states[: env._t + 1]
+    assert np.abs(states[:, 16] - Z).max() < 1e-3  # the box rests on the table top
+    assert np.abs(states[:, 14:24] - start[14:24]).max() < 1e-3  # box and rod tip stay
+    np.testing.assert_allclose(obs[:7], RESET_QPOS, atol=1e-6)
+    np.testing.assert_allclose(obs[14:21], start[14:21], atol=1e-3)
 
 
-@pytest.mark.parametrize("seed", range(3))
-def test_solve_ik_reaches_forward_kinematics_targets(env, seed):
-    m, d = env.model, mujoco.MjData(env.model)
-    rng = np.random.default_rng(seed)
-    q_true = env.reset_qpos + rng.uniform(-0.4, 0.4, 7)
-    q_true = np.clip(q_true, Q_MIN, Q_MAX)
-    d.qpos[:7] = q_true
-    mujoco.mj_kinematics(m, d)
-    site = m.site("rod_tip").id
-    target_pos = d.site_xpos[site].copy()
-    target_quat = np.empty(4)
-    mujoco.mju_mat2Quat(target_quat, d.site_xmat[site])
-    result = solve_ik(m, "rod_tip", JOINTS, target_pos, target_quat, env.reset_qpos)
-    assert result.converged and result.position_error < 1e-4 and result.rotation_error < 1e-3
-    assert (result.qpos >= Q_MIN).all() and (result.qpos <= Q_MAX).all()
-    position_only = solve_ik(m, "rod_tip", JOINTS, target_pos, None, env.reset_qpos)
-    assert position_only.converged and position_only.rotation_error == 0.0
-    again = solve_ik(m, "rod_tip", JOINTS, target_pos, target_quat, env.reset_qpos)
-    np.testing.assert_array_equal(again.qpos, result.qpos)
-
-
-def test_solve_ik_reports_an_unreachable_target(env):
-    result = solve_ik(
-        env.model, "rod_tip", JOINTS, [2.0, 0.0, 0.5], None, env.reset_qpos, max_iterations=50
-    )
-    assert not result.converged and result.position_error > 0.5
-    assert (result.qpos >= Q_MIN).all() and (result.qpos <= Q_MAX).all()
-
-
-def test_unreachable_box_start_raises():
-    with pytest.raises(ValueError, match="box_start"):
-        gymnasium.make(IDS[0], box_start=(1.5, 0.0))
+def test_a_box_start_needs_its_own_reset_qpos():
+    with pytest.raises(ValueError, match="reset_qpos for this box_start"):
+        gymnasium.make(IDS[0], box_start=(0.45, 0.3))
+    with pytest.raises(ValueError, match="7 finite"):
+        gymnasium.make(IDS[0], reset_qpos=[0.0] * 6)
+    moved = np.array(RESET_QPOS)
+    moved[0] += 0.05 / 0.5  # turns the tip by ≈ 5 cm about the base
+    with pytest.raises(ValueError, match="not over the box"):
+        gymnasium.make(IDS[0], reset_qpos=moved)
 
 
 def test_goal_distribution(env):
     goals = np.array([env.reset(seed=s)[1]["context"] for s in range(300)])
     assert (goals[:, 0] >= 0.3).all() and (goals[:, 0] <= 0.6).all()
     assert (goals[:, 1] >= -0.45).all() and (goals[:, 1] <= 0.45).all()
-    assert (goals[:, 2] == -0.01).all() and (goals[:, 4:6] == 0).all()
+    assert (goals[:, 2] == Z).all() and (goals[:, 4:6] == 0).all()
     np.testing.assert_allclose(np.linalg.norm(goals[:, 3:], axis=1), 1.0)
     assert (np.linalg.norm(goals[:, :2] - [0.4, 0.3], axis=1) >= 0.3).all()
     yaw = np.mod(2 * np.arctan2(goals[:, 6], goals[:, 3]), 2 * np.pi)
@@ -202,12 +270,12 @@ def test_goal_distribution(env):
 @pytest.mark.parametrize(
     "context, match",
     [
-        ([0.4, 0.0, -0.01, 0.6, 0.0, 0.0, 0.6], "unit norm"),
-        ([0.7, 0.0, -0.01, 1.0, 0.0, 0.0, 0.0], "outside its bounds"),
+        ([0.4, 0.0, Z, 0.6, 0.0, 0.0, 0.6], "unit norm"),
+        ([0.7, 0.0, Z, 1.0, 0.0, 0.0, 0.0], "outside its bounds"),
         ([0.4, 0.0, 0.05, 1.0, 0.0, 0.0, 0.0], "outside its bounds"),
-        ([0.4, 0.0, -0.01, 0.0, 1.0, 0.0, 0.0], "outside its bounds"),
-        ([0.4, 0.0, -0.01, 1.0], "shape"),
-        ([0.4, np.nan, -0.01, 1.0, 0.0, 0.0, 0.0], "NaN"),
+        ([0.4, 0.0, Z, 0.0, 1.0, 0.0, 0.0], "outside its bounds"),
+        ([0.4, 0.0, Z, 1.0], "shape"),
+        ([0.4, np.nan, Z, 1.0, 0.0, 0.0, 0.0], "NaN"),
     ],
 )
 def test_bad_context_raises(env, context, match):
@@ -216,7 +284,7 @@ def test_bad_context_raises(env, context, match):
 
 
 def test_explicit_context_sets_goal_marker(env):
-    context = np.concatenate([[0.5, -0.2, -0.01], yaw_quaternion(2.0)])
+    context = np.concatenate([[0.5, -0.2, Z], yaw_quaternion(2.0)])
     obs, info = env.reset(options={"context": context})
     np.testing.assert_array_equal(obs[21:], context)
     np.testing.assert_array_equal(info["context"], context)
@@ -227,8 +295,8 @@ def test_explicit_context_sets_goal_marker(env):
 
 
 def test_dense_reward_by_hand():
-    state = resting_state(tip=(0.4, 0.3, 0.2))
-    goal = np.array([0.4, 0.0, -0.01, np.sqrt(0.5), 0.0, 0.0, np.sqrt(0.5)])  # 0.3 m, 90°
+    state = resting_state(tip=(0.4, 0.3, Z + 0.21))
+    goal = np.array([0.4, 0.0, Z, np.sqrt(0.5), 0.0, 0.0, np.sqrt(0.5)])  # 0.3 m, 90°
     actions = np.array([[0.1, 0, 0, 0, 0, 0, 0.2]])  # A² = 1 + 4
     terms = box_push_reward_terms(state, actions, goal, np.array([True]), "dense")
     assert terms["rod_box_penalty"][0] == pytest.approx(-2 * 0.21)
@@ -242,7 +310,7 @@ def test_dense_reward_by_hand():
 
 def test_sparse_reward_final_terms_only_at_T():
     states = np.concatenate([resting_state(qd=[0.6, 0.8, 0, 0, 0, 0, 0])] * 2)
-    goal = np.array([0.4, 0.0, -0.01, 0.0, 0.0, 0.0, 1.0])  # 0.3 m, 180°
+    goal = np.array([0.4, 0.0, Z, 0.0, 0.0, 0.0, 1.0])  # 0.3 m, 180°
     actions = np.array([[0.1, 0, 0, 0, 0, 0, 0]] * 2)  # ΣA² = 1
     terms = box_push_reward_terms(states, actions, goal, np.array([False, True]), "sparse")
     shaping = -2 * 0.21 - 0.02 * 1.0
@@ -275,9 +343,7 @@ def test_rod_tilt_penalty_branch(tilt, expected):
     assert terms["tilt_penalty"][0] == pytest.approx(expected)
 
 
-@pytest.mark.parametrize(
-    "tip, expected", [((0.4, 0.3, -0.01), -0.1), ((200.4, 0.3, -0.01), -200.0)]
-)
+@pytest.mark.parametrize("tip, expected", [((0.4, 0.3, Z), -0.1), ((200.4, 0.3, Z), -200.0)])
 def test_rod_to_box_distance_is_clipped(tip, expected):
     terms = box_push_reward_terms(
         resting_state(tip=tip), np.zeros((1, 7)), GOAL_AT_START, np.array([False]), "dense"
@@ -314,19 +380,19 @@ def test_step_reward_reads_the_state_after_the_step(env):
 
 
 def test_success_needs_position_and_rotation():
-    goal = np.concatenate([[0.5, 0.0, -0.01], yaw_quaternion(1.0)])
-    close = resting_state(box=(0.5, 0.04, -0.01), box_quat=yaw_quaternion(1.4))[0]
+    goal = np.concatenate([[0.5, 0.0, Z], yaw_quaternion(1.0)])
+    close = resting_state(box=(0.5, 0.04, Z), box_quat=yaw_quaternion(1.4))[0]
     assert box_push_success(close, goal)
-    far = resting_state(box=(0.5, 0.06, -0.01), box_quat=yaw_quaternion(1.0))[0]
+    far = resting_state(box=(0.5, 0.06, Z), box_quat=yaw_quaternion(1.0))[0]
     assert not box_push_success(far, goal)
-    turned = resting_state(box=(0.5, 0.0, -0.01), box_quat=yaw_quaternion(1.6))[0]
+    turned = resting_state(box=(0.5, 0.0, Z), box_quat=yaw_quaternion(1.6))[0]
     assert not box_push_success(turned, goal)
 
 
 @pytest.mark.parametrize("env_id", IDS)
 def test_terminates_at_T_on_success_and_truncates_otherwise(env_id):
     env = gymnasium.make(env_id)
-    for context, success in ((GOAL_AT_START, True), ([0.4, -0.3, -0.01, 1, 0, 0, 0], False)):
+    for context, success in ((GOAL_AT_START, True), ([0.4, -0.3, Z, 1, 0, 0, 0], False)):
         env.reset(options={"context": context})
         for t in range(1, 101):
             _, reward, terminated, truncated, info = env.step(np.zeros(7))

@@ -30,12 +30,20 @@ from __future__ import annotations
 
 from typing import Any, ClassVar
 
+import mujoco
 import numpy as np
 from gymnasium import spaces
 
 from et_envs.base import TaskEnv
-from et_envs.kinematics import solve_ik
-from et_envs.scenes.box_push import BOX_REST_Z, N_JOINTS, Q_MAX, Q_MIN, U_MAX, build_box_push
+from et_envs.scenes.box_push import (
+    BOX_REST_Z,
+    N_JOINTS,
+    PLATE_HALF,
+    Q_MAX,
+    Q_MIN,
+    U_MAX,
+    build_box_push,
+)
 
 Q, QD, BOX_POS, BOX_QUAT, ROD_TIP, ROD_QUAT = (
     slice(0, 7),
@@ -51,8 +59,17 @@ REWARD_VARIANTS = ("dense", "sparse")
 QD_MAX = (2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61)
 #: Orientation of the rod pointing straight down (hand z along world −z).
 ROD_DOWN_QUAT = (0.0, 1.0, 0.0, 0.0)
-#: Fixed initial guess of the reset IK: the Panda "ready" pose, rod pointing down.
-IK_INITIAL_GUESS = (0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4)
+#: The arm's reset configuration (rad): where the reference's IK lands for the box start
+#: (0.4, 0.3): tool point at (0.4, 0.3, 0.14), rod tip at (0.4, 0.3, 0.045), rod pointing down.
+RESET_QPOS = (
+    0.3870680569,
+    0.1762084163,
+    0.2498914193,
+    -2.3991437724,
+    -0.0798690478,
+    2.5685736736,
+    1.4795169332,
+)
 
 
 def _frozen(values) -> np.ndarray:
@@ -184,6 +201,25 @@ def yaw_quaternion(yaw: float) -> np.ndarray:
     return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
 
 
+def _check_rod_over_box(model: mujoco.MjModel, q: np.ndarray, box_start: np.ndarray) -> None:
+    """Raise unless the arm at ``q`` (7,) holds the rod tip over the resting box's plate, inside
+    its walls (by at least the rod's radius) and above the plate."""
+    if q.shape != (N_JOINTS,) or not np.isfinite(q).all():
+        raise ValueError(f"BoxPush: reset_qpos must be 7 finite joint angles (rad), got {q}")
+    data = mujoco.MjData(model)
+    data.qpos[:N_JOINTS] = q
+    mujoco.mj_kinematics(model, data)
+    tip = data.site_xpos[model.site("rod_tip").id]
+    inner = PLATE_HALF[0] - 2 * model.geom("box_wall_px").size[0]
+    clearance = inner - model.geom("push_rod").size[0]
+    if np.abs(tip[:2] - box_start).max() >= clearance or tip[2] <= BOX_REST_Z + PLATE_HALF[2]:
+        raise ValueError(
+            f"BoxPush: at reset_qpos the rod tip is at {tip}, not over the box's plate at "
+            f"box_start {box_start} (inside its walls, above z = {BOX_REST_Z + PLATE_HALF[2]}); "
+            "pass a reset_qpos for this box_start"
+        )
+
+
 class BoxPushEnv(TaskEnv):
     """Franka box pushing; ``reward="dense"`` or ``"sparse"``.
 
@@ -199,9 +235,16 @@ class BoxPushEnv(TaskEnv):
     have a unit quaternion (to 1e-6); it may be nearer to the box start than ``min_goal_distance``
     (that rule shapes the training distribution, it is not a limit of the task).
 
-    Reset: the box rests at ``box_start`` (yaw 0) and the arm, at rest, is in the configuration
-    found once per instance by inverse kinematics that puts the tool point ``tool_height``
-    above the box with the rod pointing straight down (rod tip inside the tray).
+    Reset: the box rests at ``box_start`` (yaw 0) and the arm, at rest, is at ``reset_qpos``
+    (default ``RESET_QPOS``, the reference's: tool point 0.15 m above the box's reset height
+    z = −0.01 with the rod pointing straight down, rod tip inside the tray). A ``box_start``
+    other than the default needs its own ``reset_qpos``; the constructor checks that the rod
+    tip is over the plate, inside the walls, and above the plate.
+
+    Dynamics (TASKS.md §2): the reference arm's inertial parameters; joints without damping
+    and armature unless ``joint_damping`` / ``joint_armature`` (N·m·s/rad, kg·m², shape
+    ``(7,)``) say otherwise; fingers welded to the hand, or on unactuated slide joints with
+    ``finger_joints=True``.
     """
 
     camera_config: ClassVar[dict[str, Any]] = {
@@ -220,10 +263,11 @@ class BoxPushEnv(TaskEnv):
         episode_length: int = 100,
         action_scale: float = 10.0,
         u_max=U_MAX,
-        joint_damping=(1.0,) * N_JOINTS,
+        joint_damping=(0.0,) * N_JOINTS,
         joint_armature=(0.0,) * N_JOINTS,
+        finger_joints: bool = False,
         box_start: tuple[float, float] = (0.4, 0.3),
-        tool_height: float = 0.15,
+        reset_qpos=RESET_QPOS,
         goal_x_range: tuple[float, float] = (0.3, 0.6),
         goal_y_range: tuple[float, float] = (-0.45, 0.45),
         min_goal_distance: float = 0.3,
@@ -270,7 +314,12 @@ class BoxPushEnv(TaskEnv):
             "final_rotation_weight": float(final_rotation_weight),
             "final_velocity_weight": float(final_velocity_weight),
         }
-        model = build_box_push(damping=joint_damping, armature=joint_armature, u_max=u_max)
+        model = build_box_push(
+            damping=joint_damping,
+            armature=joint_armature,
+            u_max=u_max,
+            finger_joints=finger_joints,
+        )
         model.vis.global_.offwidth = max(model.vis.global_.offwidth, int(width))
         model.vis.global_.offheight = max(model.vis.global_.offheight, int(height))
         self._rod_tip = model.site("rod_tip").id
@@ -278,25 +327,11 @@ class BoxPushEnv(TaskEnv):
         self._ctrl_buffer = np.zeros(N_JOINTS)
         self._u_max = np.array(u_max, dtype=np.float64)
         self._action_scale = float(action_scale)
-        self._box_qpos = np.concatenate([self.box_start, [BOX_REST_Z, 1.0, 0.0, 0.0, 0.0]])
-        tool_target = np.array([*self.box_start, BOX_REST_Z + tool_height])
-        ik = solve_ik(
-            model,
-            "tool_point",
-            [f"joint{i + 1}" for i in range(N_JOINTS)],
-            tool_target,
-            ROD_DOWN_QUAT,
-            IK_INITIAL_GUESS,
-            position_tol=1e-5,
-            rotation_tol=1e-4,
-        )
-        if not ik.converged:
-            raise ValueError(
-                f"BoxPush: no arm configuration puts the tool point at {tool_target} with the "
-                f"rod pointing down (IK error {ik.position_error:.3g} m, "
-                f"{ik.rotation_error:.3g} rad); choose another box_start / tool_height"
-            )
-        self._q_reset = ik.qpos
+        box_adr = int(model.joint("box_joint").qposadr[0])
+        self._box_qpos = slice(box_adr, box_adr + 7)
+        self._box_reset = np.concatenate([self.box_start, [BOX_REST_Z, 1.0, 0.0, 0.0, 0.0]])
+        self._q_reset = np.array(reset_qpos, dtype=np.float64)
+        _check_rod_over_box(model, self._q_reset, self.box_start)
         low = [goal_x_range[0], goal_y_range[0], BOX_REST_Z, -1.0, 0.0, 0.0, -1.0]
         high = [goal_x_range[1], goal_y_range[1], BOX_REST_Z, 1.0, 0.0, 0.0, 1.0]
         super().__init__(
@@ -316,7 +351,7 @@ class BoxPushEnv(TaskEnv):
 
     @property
     def reset_qpos(self) -> np.ndarray:
-        """The arm's joint positions at reset (the cached IK solution), shape ``(7,)`` (rad)."""
+        """The arm's joint positions at reset, shape ``(7,)`` (rad)."""
         return self._q_reset.copy()
 
     def _sample_context(self) -> np.ndarray:
@@ -337,7 +372,7 @@ class BoxPushEnv(TaskEnv):
 
     def _reset_simulation(self, context: np.ndarray) -> None:
         self.data.qpos[:N_JOINTS] = self._q_reset
-        self.data.qpos[N_JOINTS:] = self._box_qpos
+        self.data.qpos[self._box_qpos] = self._box_reset
         self.data.mocap_pos[0] = context[:3]
         self.data.mocap_quat[0] = context[3:]
 
@@ -353,13 +388,14 @@ class BoxPushEnv(TaskEnv):
     def _record_state(self, out: np.ndarray) -> None:
         data = self.data
         out[Q], out[QD] = data.qpos[:N_JOINTS], data.qvel[:N_JOINTS]
-        out[BOX_POS.start : BOX_QUAT.stop] = data.qpos[N_JOINTS:]  # the free joint: pos, quat
+        out[BOX_POS.start : BOX_QUAT.stop] = data.qpos[self._box_qpos]  # free joint: pos, quat
         out[ROD_TIP] = data.site_xpos[self._rod_tip]
         out[ROD_QUAT] = data.xquat[self._hand]
 
     def _observation(self) -> np.ndarray:
         qpos, qvel = self.data.qpos, self.data.qvel
-        return np.concatenate([qpos[:N_JOINTS], qvel[:N_JOINTS], qpos[N_JOINTS:], self._context])
+        box = qpos[self._box_qpos]
+        return np.concatenate([qpos[:N_JOINTS], qvel[:N_JOINTS], box, self._context])
 
     def reward_terms(
         self, states: np.ndarray, actions: np.ndarray, first: int
