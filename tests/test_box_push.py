@@ -65,7 +65,7 @@ def test_model_constants(env):
     assert m.opt.timestep == 0.002 and m.opt.impratio == 3.0
     assert int(m.opt.solver) == int(mujoco.mjtSolver.mjSOL_NEWTON)
     assert int(m.opt.cone) == int(mujoco.mjtCone.mjCONE_ELLIPTIC)
-    assert m.nu == 7 and m.nq == 14 and m.nv == 13 and m.nmocap == 1
+    assert m.nu == 7 and m.nq == 16 and m.nv == 15 and m.nmocap == 1  # 7 arm, 2 fingers, box
     np.testing.assert_array_equal(m.actuator_ctrlrange[:, 1], U_MAX)
     np.testing.assert_array_equal(m.actuator_gear[:, 0], 1.0)
     np.testing.assert_array_equal(m.jnt_range[:7], JOINT_RANGES)
@@ -109,8 +109,8 @@ def test_every_body_has_the_reference_inertial_parameters(finger_joints):
         )
 
 
-def test_flange_hand_and_fingers_are_placed_as_in_the_reference():
-    m = gymnasium.make(IDS[0], finger_joints=True).unwrapped.model
+def test_flange_hand_and_fingers_are_placed_as_in_the_reference(env):
+    m = env.model
     tree = {
         "link8": ("link7", (0, 0, 0.107), (1, 0, 0, 0)),
         "hand": ("link8", (0, 0, 0), (0.92388, 0, 0, -0.382683)),
@@ -130,9 +130,8 @@ def test_flange_hand_and_fingers_are_placed_as_in_the_reference():
         np.testing.assert_array_equal(joint.axis, [0, axis, 0])
         np.testing.assert_array_equal(joint.range, [0, 0.04])
         assert m.dof_damping[joint.dofadr[0]] == 10.0
-    assert m.nq == 16 and m.nu == 7
-    welded = gymnasium.make(IDS[0]).unwrapped.model
-    assert welded.njnt == 8  # 7 arm hinges and the box's free joint
+    welded = gymnasium.make(IDS[0], finger_joints=False).unwrapped.model
+    assert welded.njnt == 8 and welded.nq == 14  # 7 arm hinges and the box's free joint
 
 
 def test_rod_and_sites_on_the_hand_axis(env):
@@ -187,15 +186,17 @@ def test_box_tray_table_and_goal_marker(env):
 
 def test_box_slides_with_friction_0_3(env):
     m, d = env.model, mujoco.MjData(env.model)
-    d.qpos[:7], d.qpos[7:14] = env.reset_qpos, [0.4, -0.3, Z, 1, 0, 0, 0]
+    box = m.joint("box_joint")
+    qadr, vadr = box.qposadr[0], box.dofadr[0]
+    d.qpos[:7], d.qpos[qadr : qadr + 7] = env.reset_qpos, [0.4, -0.3, Z, 1, 0, 0, 0]
     mujoco.mj_forward(m, d)
-    d.qvel[7] = 0.5
+    d.qvel[vadr] = 0.5
     for _ in range(250):
         d.ctrl[:] = d.qfrc_bias[:7]
         mujoco.mj_step(m, d)
     # stopping distance v² / (2 μ g) on the table
-    assert d.qpos[7] - 0.4 == pytest.approx(0.25 / (2 * 0.3 * 9.81), abs=2e-3)
-    assert d.qpos[9] == pytest.approx(Z, abs=5e-4)
+    assert d.qpos[qadr] - 0.4 == pytest.approx(0.25 / (2 * 0.3 * 9.81), abs=2e-3)
+    assert d.qpos[qadr + 2] == pytest.approx(Z, abs=5e-4)
 
 
 def test_rod_pushes_the_box(env):

@@ -263,8 +263,8 @@ def _add_hand(spec: mujoco.MjSpec, link7: mujoco.MjsBody, finger_joints: bool) -
 
     The kitchen chain carries the hand meshes on link 7 (at the hand's frame) and its fingers as
     children of link 7 (at the finger frames); they move onto the new bodies unchanged in the
-    world. Fingers: welded to the hand, or (``finger_joints``) on unactuated slide joints
-    ``finger_joint1/2`` as in the reference. Each finger carries a geom-less tip body.
+    world. Fingers: on unactuated slide joints ``finger_joint1/2`` as in the reference
+    (``finger_joints``), or welded to the hand. Each finger carries a geom-less tip body.
     """
     flange = link7.add_body(name="link8", pos=list(FLANGE_POS))
     _set_inertial(flange, INERTIALS["link8"])
@@ -372,7 +372,7 @@ def build_box_push(
     damping=(0.0,) * N_JOINTS,
     armature=(0.0,) * N_JOINTS,
     u_max=U_MAX,
-    finger_joints: bool = False,
+    finger_joints: bool = True,
     rod_radius: float = 0.01,
     rod_range: tuple[float, float] = (-0.075, 0.225),
     rod_tip: float = 0.2,
@@ -393,9 +393,9 @@ def build_box_push(
     """Compile the box-pushing model (TASKS.md §2).
 
     Degrees of freedom: ``qpos[0:7]`` / ``qvel[0:7]`` the arm joints ``joint1..7`` (standard
-    Panda convention, the reference's ``JOINT_RANGES``); with ``finger_joints`` the two finger
-    slides next (``qpos[7:9]``); then the box's free joint (position, quaternion; its address is
-    ``model.joint("box_joint").qposadr``). Motors ``motor1..7``: gear 1, ctrlrange ``±u_max``,
+    Panda convention, the reference's ``JOINT_RANGES``); with ``finger_joints`` (the default)
+    the two finger slides next (``qpos[7:9]``); then the box's free joint (position, quaternion;
+    its address is ``model.joint("box_joint").qposadr``). Motors ``motor1..7``: gear 1, ctrlrange ``±u_max``,
     so ``ctrl`` is the joint torque in N·m. No gravity compensation in the model.
 
     Bodies ``link0..8``, ``hand``, ``left_finger``, ``right_finger`` and the fingers' tip bodies
@@ -407,8 +407,10 @@ def build_box_push(
             The reference arm has neither (the default); the kitchen assets' damping of 100
             would cap the shoulder joints near 0.9 rad/s.
         u_max: torque limits of the seven motors (N·m), shape ``(7,)``.
-        finger_joints: put the fingers on unactuated slide joints (range ``FINGER_RANGE``,
-            damping ``FINGER_DAMPING``) as in the reference, instead of welding them to the hand.
+        finger_joints: the fingers on unactuated slide joints (range ``FINGER_RANGE``, damping
+            ``FINGER_DAMPING``) as in the reference; ``False`` welds them to the hand (same
+            masses and inertias, two degrees of freedom fewer, ≈ 20% faster episodes;
+            ``benchmarks/results/box_push_dynamics.md`` measures the difference).
         rod_radius, rod_range: the push rod cylinder along the hand's z axis, from
             ``rod_range[0]`` to ``rod_range[1]`` past the hand frame (0.107 m past link 7).
         rod_tip, tool_point: offsets of the ``rod_tip`` and ``tool_point`` sites along the rod.

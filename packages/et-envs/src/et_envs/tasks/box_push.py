@@ -243,8 +243,8 @@ class BoxPushEnv(TaskEnv):
 
     Dynamics (TASKS.md §2): the reference arm's inertial parameters; joints without damping
     and armature unless ``joint_damping`` / ``joint_armature`` (N·m·s/rad, kg·m², shape
-    ``(7,)``) say otherwise; fingers welded to the hand, or on unactuated slide joints with
-    ``finger_joints=True``.
+    ``(7,)``) say otherwise; the fingers on unactuated slide joints as in the reference, or
+    welded to the hand with ``finger_joints=False`` (≈ 20% faster).
     """
 
     camera_config: ClassVar[dict[str, Any]] = {
@@ -265,7 +265,7 @@ class BoxPushEnv(TaskEnv):
         u_max=U_MAX,
         joint_damping=(0.0,) * N_JOINTS,
         joint_armature=(0.0,) * N_JOINTS,
-        finger_joints: bool = False,
+        finger_joints: bool = True,
         box_start: tuple[float, float] = (0.4, 0.3),
         reset_qpos=RESET_QPOS,
         goal_x_range: tuple[float, float] = (0.3, 0.6),

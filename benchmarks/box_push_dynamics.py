@@ -1,0 +1,156 @@
+"""BoxPush arm dynamics checks (a benchmark, not a test): stability, welded fingers, a sine test.
+
+1. Stability of the undamped arm under PD tracking of random ProMP weights: the fraction of
+   episodes MuJoCo flags as diverged, per weight standard deviation (weights ~ N(0, std²) per
+   component, contexts from ``reset(seed=i)``), with the joint speeds reached.
+2. Sliding fingers (the default, as in the reference: unactuated slides, damping 10) against
+   welded ones (``finger_joints=False``): the same (context, weights) pairs on both models,
+   per reward variant: rank correlation of the returns, median relative difference, mean
+   returns, mean final joint speed ``|qd_T|`` (the sparse reward's ``−50·|qd_T|`` term) and
+   the wall time per episode (same run, so the ratio is meaningful on a noisy machine).
+3. A sinusoidal torque test on the step env: action ``a_t = amplitude·sin(2π f t·dt)`` on all
+   seven joints from the reset (torque ``10·a`` on top of gravity compensation) for the whole
+   episode; the final ``|qd_T|``. The arm's motion after 2 s of this (joint limits, contacts with
+   the box) is chaotic, so the number is a coarse check, not a model identity.
+
+    python -m benchmarks.box_push_dynamics [--episodes 200] [--out FILE.md]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import gymnasium
+import numpy as np
+from scipy.stats import spearmanr
+
+import et_envs  # noqa: F401  (registers the ids)
+from benchmarks.provenance import command_line, header
+from et_agent.checkpoint import write_text_atomic
+
+EPISODIC_ID = "ET/BoxPush-{}-episodic-v0"
+
+
+def run_episodes(env_id: str, weight_std: float, episodes: int, **kwargs) -> dict[str, np.ndarray]:
+    """Returns, divergence flags and joint speeds of ``episodes`` random-weight episodes.
+
+    Episode ``i`` uses context ``reset(seed=i)`` and weights ``N(0, weight_std²)`` from a
+    generator seeded 0, so two calls with the same arguments see the same pairs.
+    """
+    env = gymnasium.make(env_id, **kwargs)
+    rng = np.random.default_rng(0)
+    returns, unstable, max_speed, final_speed = [], [], [], []
+    start = time.perf_counter()
+    for i in range(episodes):
+        env.reset(seed=i)
+        weights = rng.normal(scale=weight_std, size=env.action_space.shape)
+        _, episode_return, _, _, info = env.step(weights)
+        qd = info["states"][: info["n_steps"] + 1, 7:14]
+        returns.append(episode_return)
+        unstable.append(info["unstable"])
+        max_speed.append(np.abs(qd).max())
+        final_speed.append(np.linalg.norm(qd[-1]))
+    seconds = time.perf_counter() - start
+    env.close()
+    return {
+        "ms_per_episode": 1e3 * seconds / episodes,
+        "return": np.array(returns),
+        "unstable": np.array(unstable),
+        "max_speed": np.array(max_speed),
+        "final_speed": np.array(final_speed),
+    }
+
+
+def stability_rows(stds, episodes: int) -> list[str]:
+    lines = [
+        "## 1. Divergence of the undamped arm under PD tracking of random ProMP weights",
+        "",
+        f"`{EPISODIC_ID.format('dense')}`, {episodes} episodes per weight std.",
+        "",
+        "| weight std (rad) | unstable episodes | fraction | median max abs(qd) (rad/s) "
+        "| largest max abs(qd) (rad/s) | mean return |",
+        "|---:|---:|---:|---:|---:|---:|",
+    ]
+    for std in stds:
+        r = run_episodes(EPISODIC_ID.format("dense"), std, episodes)
+        n = int(r["unstable"].sum())
+        lines.append(
+            f"| {std} | {n} / {episodes} | {n / episodes:.3f} | {np.median(r['max_speed']):.2f} "
+            f"| {r['max_speed'].max():.2f} | {r['return'].mean():.2f} |"
+        )
+        print(lines[-1], flush=True)
+    return lines + [""]
+
+
+def finger_rows(weight_std: float, episodes: int) -> list[str]:
+    lines = [
+        "## 2. Sliding fingers (damping 10, the default) against welded fingers",
+        "",
+        f"Same (context, weights) pairs on both models, weight std {weight_std}, "
+        f"{episodes} episodes per variant.",
+        "",
+        "| reward | Spearman rank corr. | median abs rel. diff of returns | mean return sliding "
+        "| mean return welded | mean abs(qd_T) sliding | mean abs(qd_T) welded "
+        "| ms/episode sliding | ms/episode welded |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for reward in ("dense", "sparse"):
+        env_id = EPISODIC_ID.format(reward)
+        sliding = run_episodes(env_id, weight_std, episodes)
+        welded = run_episodes(env_id, weight_std, episodes, finger_joints=False)
+        a, b = sliding["return"], welded["return"]
+        rho = spearmanr(a, b).statistic
+        relative = np.median(np.abs(a - b) / np.maximum(np.abs(a), 1e-9))
+        lines.append(
+            f"| {reward} | {rho:.4f} | {relative:.4f} | {a.mean():.2f} | {b.mean():.2f} "
+            f"| {sliding['final_speed'].mean():.3f} | {welded['final_speed'].mean():.3f} "
+            f"| {sliding['ms_per_episode']:.1f} | {welded['ms_per_episode']:.1f} |"
+        )
+        print(lines[-1], flush=True)
+    return lines + [""]
+
+
+def sine_final_speed(amplitude: float, frequency: float, **kwargs) -> float:
+    """``|qd_T|`` (rad/s) after an episode of ``a_t = amplitude·sin(2π frequency t·dt)``."""
+    env = gymnasium.make("ET/BoxPush-sparse-v0", **kwargs).unwrapped
+    env.reset(seed=0)
+    for t in range(env.episode_length):
+        obs, *_ = env.step(np.full(7, amplitude * np.sin(2 * np.pi * frequency * t * env.dt)))
+    return float(np.linalg.norm(obs[7:14]))
+
+
+def sine_rows() -> list[str]:
+    lines = [
+        "## 3. Sinusoidal torque test (final joint speed abs(qd_T), rad/s)",
+        "",
+        "| amplitude (action units) | frequency (Hz) | sliding fingers | welded fingers |",
+        "|---:|---:|---:|---:|",
+    ]
+    for amplitude, frequency in ((1.0, 1.0), (0.5, 1.0), (1.0, 0.5), (1.0, 2.0)):
+        sliding = sine_final_speed(amplitude, frequency)
+        welded = sine_final_speed(amplitude, frequency, finger_joints=False)
+        lines.append(f"| {amplitude} | {frequency} | {sliding:.2f} | {welded:.2f} |")
+        print(lines[-1], flush=True)
+    return lines + [""]
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--episodes", type=int, default=200, help="episodes per measurement")
+    parser.add_argument("--stds", type=float, nargs="+", default=[0.1, 0.3, 1.0])
+    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/box_push_dynamics.md"))
+    args = parser.parse_args(argv)
+    lines = [header("BoxPush arm dynamics checks", command_line("benchmarks.box_push_dynamics"))]
+    lines += [""] + stability_rows(args.stds, args.episodes)
+    lines += finger_rows(0.3, args.episodes)
+    lines += sine_rows()
+    write_text_atomic(args.out, "\n".join(lines))
+    print(f"written to {args.out}")
+
+
+if __name__ == "__main__":
+    main()
