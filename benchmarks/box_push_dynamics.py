@@ -12,6 +12,11 @@
    seven joints from the reset (torque ``10·a`` on top of gravity compensation) for the whole
    episode; the final ``|qd_T|``. The arm's motion after 2 s of this (joint limits, contacts with
    the box) is chaotic, so the number is a coarse check, not a model identity.
+4. Why the undamped arm is stable: the joint-space inertia ``I_j = M(q0)[j, j]`` at the reset
+   and the step sizes of the episodic PD law held over one control step ``dt`` (torques
+   ``10·Kp``, ``10·Kd`` per rad, rad/s): on a joint of inertia ``I`` a velocity gain
+   ``10·Kd`` applied for ``dt`` overshoots (and diverges without physical damping) once
+   ``10·Kd·dt/I`` exceeds 2.
 
     python -m benchmarks.box_push_dynamics [--episodes 200] [--out FILE.md]
 """
@@ -23,12 +28,14 @@ import time
 from pathlib import Path
 
 import gymnasium
+import mujoco
 import numpy as np
 from scipy.stats import spearmanr
 
 import et_envs  # noqa: F401  (registers the ids)
 from benchmarks.provenance import command_line, header
 from et_agent.checkpoint import write_text_atomic
+from et_envs.registration import EPISODIC_ENVS
 
 EPISODIC_ID = "ET/BoxPush-{}-episodic-v0"
 
@@ -136,6 +143,33 @@ def sine_rows() -> list[str]:
     return lines + [""]
 
 
+def pd_margin_rows() -> list[str]:
+    env_id = EPISODIC_ID.format("dense")
+    task_env = gymnasium.make(env_id).unwrapped.task_env
+    model, data = task_env.model, mujoco.MjData(task_env.model)
+    data.qpos[:7] = task_env.reset_qpos
+    mujoco.mj_forward(model, data)
+    mass_matrix = np.zeros((model.nv, model.nv))
+    mujoco.mj_fullM(model, data, mass_matrix)  # mujoco >= 4 signature
+    inertia = np.diag(mass_matrix)[:7]
+    scale, dt = task_env._action_scale, task_env.dt
+    kp = scale * np.array(EPISODIC_ENVS[env_id]["kp"])
+    kd = scale * np.array(EPISODIC_ENVS[env_id]["kd"])
+    row = " | ".join
+    return [
+        "## 4. Joint-space inertia at the reset and the PD law's step sizes",
+        "",
+        f"`{env_id}`, control step dt = {dt} s; joints 1-7.",
+        "",
+        "| quantity | " + row(f"j{j + 1}" for j in range(7)) + " |",
+        "|---|" + "---:|" * 7,
+        "| I = M(q0)[j, j] (kg·m²) | " + row(f"{v:.4f}" for v in inertia) + " |",
+        "| 10·Kd·dt / I | " + row(f"{v:.3f}" for v in kd * dt / inertia) + " |",
+        "| 10·Kp·dt² / I | " + row(f"{v:.4f}" for v in kp * dt**2 / inertia) + " |",
+        "",
+    ]
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -148,6 +182,7 @@ def main(argv: list[str] | None = None) -> None:
     lines += [""] + stability_rows(args.stds, args.episodes)
     lines += finger_rows(0.3, args.episodes)
     lines += sine_rows()
+    lines += pd_margin_rows()
     write_text_atomic(args.out, "\n".join(lines))
     print(f"written to {args.out}")
 
