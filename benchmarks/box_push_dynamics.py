@@ -6,8 +6,8 @@
 2. Sliding fingers (the default, as in the reference: unactuated slides, damping 10) against
    welded ones (``finger_joints=False``): the same (context, weights) pairs on both models,
    per reward variant: rank correlation of the returns, median relative difference, mean
-   returns, mean final joint speed ``|qd_T|`` (the sparse reward's ``−50·|qd_T|`` term) and
-   the wall time per episode (same run, so the ratio is meaningful on a noisy machine).
+   returns and mean final joint speed ``|qd_T|`` (the sparse reward's ``−50·|qd_T|`` term).
+   (Speed: ``benchmarks/perf_envs.py``.)
 3. A sinusoidal torque test on the step env: action ``a_t = amplitude·sin(2π f t·dt)`` on all
    seven joints from the reset (torque ``10·a`` on top of gravity compensation) for the whole
    episode; the final ``|qd_T|``. The arm's motion after 2 s of this (joint limits, contacts with
@@ -24,7 +24,6 @@
 from __future__ import annotations
 
 import argparse
-import time
 from pathlib import Path
 
 import gymnasium
@@ -49,7 +48,6 @@ def run_episodes(env_id: str, weight_std: float, episodes: int, **kwargs) -> dic
     env = gymnasium.make(env_id, **kwargs)
     rng = np.random.default_rng(0)
     returns, unstable, max_speed, final_speed = [], [], [], []
-    start = time.perf_counter()
     for i in range(episodes):
         env.reset(seed=i)
         weights = rng.normal(scale=weight_std, size=env.action_space.shape)
@@ -59,10 +57,8 @@ def run_episodes(env_id: str, weight_std: float, episodes: int, **kwargs) -> dic
         unstable.append(info["unstable"])
         max_speed.append(np.abs(qd).max())
         final_speed.append(np.linalg.norm(qd[-1]))
-    seconds = time.perf_counter() - start
     env.close()
     return {
-        "ms_per_episode": 1e3 * seconds / episodes,
         "return": np.array(returns),
         "unstable": np.array(unstable),
         "max_speed": np.array(max_speed),
@@ -99,9 +95,8 @@ def finger_rows(weight_std: float, episodes: int) -> list[str]:
         f"{episodes} episodes per variant.",
         "",
         "| reward | Spearman rank corr. | median abs rel. diff of returns | mean return sliding "
-        "| mean return welded | mean abs(qd_T) sliding | mean abs(qd_T) welded "
-        "| ms/episode sliding | ms/episode welded |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| mean return welded | mean abs(qd_T) sliding | mean abs(qd_T) welded |",
+        "|---|---:|---:|---:|---:|---:|---:|",
     ]
     for reward in ("dense", "sparse"):
         env_id = EPISODIC_ID.format(reward)
@@ -112,8 +107,7 @@ def finger_rows(weight_std: float, episodes: int) -> list[str]:
         relative = np.median(np.abs(a - b) / np.maximum(np.abs(a), 1e-9))
         lines.append(
             f"| {reward} | {rho:.4f} | {relative:.4f} | {a.mean():.2f} | {b.mean():.2f} "
-            f"| {sliding['final_speed'].mean():.3f} | {welded['final_speed'].mean():.3f} "
-            f"| {sliding['ms_per_episode']:.1f} | {welded['ms_per_episode']:.1f} |"
+            f"| {sliding['final_speed'].mean():.3f} | {welded['final_speed'].mean():.3f} |"
         )
         print(lines[-1], flush=True)
     return lines + [""]

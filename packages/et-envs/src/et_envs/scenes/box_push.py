@@ -395,8 +395,9 @@ def build_box_push(
     Degrees of freedom: ``qpos[0:7]`` / ``qvel[0:7]`` the arm joints ``joint1..7`` (standard
     Panda convention, the reference's ``JOINT_RANGES``); with ``finger_joints`` (the default)
     the two finger slides next (``qpos[7:9]``); then the box's free joint (position, quaternion;
-    its address is ``model.joint("box_joint").qposadr``). Motors ``motor1..7``: gear 1, ctrlrange ``±u_max``,
-    so ``ctrl`` is the joint torque in N·m. No gravity compensation in the model.
+    its address is ``model.joint("box_joint").qposadr``). Motors ``motor1..7``: gear 1,
+    ctrlrange ``±u_max``, so ``ctrl`` is the joint torque in N·m. No gravity compensation in
+    the model.
 
     Bodies ``link0..8``, ``hand``, ``left_finger``, ``right_finger`` and the fingers' tip bodies
     have the reference's inertial parameters (``INERTIALS``); the kitchen meshes only give the
@@ -409,7 +410,7 @@ def build_box_push(
         u_max: torque limits of the seven motors (N·m), shape ``(7,)``.
         finger_joints: the fingers on unactuated slide joints (range ``FINGER_RANGE``, damping
             ``FINGER_DAMPING``) as in the reference; ``False`` welds them to the hand (same
-            masses and inertias, two degrees of freedom fewer, ≈ 20% faster episodes;
+            masses and inertias, two degrees of freedom fewer;
             ``benchmarks/results/box_push_dynamics.md`` measures the difference).
         rod_radius, rod_range: the push rod cylinder along the hand's z axis, from
             ``rod_range[0]`` to ``rod_range[1]`` past the hand frame (0.107 m past link 7).

@@ -244,7 +244,7 @@ class BoxPushEnv(TaskEnv):
     Dynamics (TASKS.md §2): the reference arm's inertial parameters; joints without damping
     and armature unless ``joint_damping`` / ``joint_armature`` (N·m·s/rad, kg·m², shape
     ``(7,)``) say otherwise; the fingers on unactuated slide joints as in the reference, or
-    welded to the hand with ``finger_joints=False`` (≈ 20% faster).
+    welded to the hand with ``finger_joints=False`` (two degrees of freedom fewer).
     """
 
     camera_config: ClassVar[dict[str, Any]] = {
