@@ -2,7 +2,8 @@
 
 1. Stability of the undamped arm under PD tracking of random ProMP weights: the fraction of
    episodes MuJoCo flags as diverged, per weight standard deviation (weights ~ N(0, std²) per
-   component, contexts from ``reset(seed=i)``), with the joint speeds reached.
+   component, contexts from ``reset(seed=i)``), with the joint speeds reached and the number
+   of episodes in which some joint exceeds ``FAST`` rad/s (twice the fastest joint's bound).
 2. Sliding fingers (the default, as in the reference: unactuated slides, damping 10) against
    welded ones (``finger_joints=False``): the same (context, weights) pairs on both models,
    per reward variant: rank correlation of the returns, median relative difference, mean
@@ -12,11 +13,14 @@
    seven joints from the reset (torque ``10·a`` on top of gravity compensation) for the whole
    episode; the final ``|qd_T|``. The arm's motion after 2 s of this (joint limits, contacts with
    the box) is chaotic, so the number is a coarse check, not a model identity.
-4. Why the undamped arm is stable: the joint-space inertia ``I_j = M(q0)[j, j]`` at the reset
-   and the step sizes of the episodic PD law held over one control step ``dt`` (torques
-   ``10·Kp``, ``10·Kd`` per rad, rad/s): on a joint of inertia ``I`` a velocity gain
-   ``10·Kd`` applied for ``dt`` overshoots (and diverges without physical damping) once
-   ``10·Kd·dt/I`` exceeds 2.
+4. Why the undamped arm is stable, and where it is not: the joint-space inertia
+   ``I_j = M(q0)[j, j]`` at the reset and the step sizes of the episodic PD law held over one
+   control step ``dt`` (torques ``10·Kp``, ``10·Kd`` per rad, rad/s). A velocity gain held for
+   ``dt`` overshoots once the largest eigenvalue of ``dt·M⁻¹·10·Kd`` (arm block of ``M⁻¹``)
+   exceeds 2: without physical damping the velocity then grows every control step until the
+   action clip bounds it (a period-2 chatter, not a MuJoCo divergence). The table follows
+   that eigenvalue from ``q0`` as joint 2 goes to 0, where joints 1 and 3 align and their
+   difference moves only links 1-2 (a small inertia).
 
     python -m benchmarks.box_push_dynamics [--episodes 200] [--out FILE.md]
 """
@@ -37,6 +41,8 @@ from et_agent.checkpoint import write_text_atomic
 from et_envs.registration import EPISODIC_ENVS
 
 EPISODIC_ID = "ET/BoxPush-{}-episodic-v0"
+#: Joint speed (rad/s) counted as "fast" in section 1: twice the largest velocity bound.
+FAST = 2 * 2.61
 
 
 def run_episodes(env_id: str, weight_std: float, episodes: int, **kwargs) -> dict[str, np.ndarray]:
@@ -73,15 +79,16 @@ def stability_rows(stds, episodes: int) -> list[str]:
         f"`{EPISODIC_ID.format('dense')}`, {episodes} episodes per weight std.",
         "",
         "| weight std (rad) | unstable episodes | fraction | median max abs(qd) (rad/s) "
-        "| largest max abs(qd) (rad/s) | mean return |",
-        "|---:|---:|---:|---:|---:|---:|",
+        f"| largest max abs(qd) (rad/s) | episodes faster than {FAST:.2f} rad/s | mean return |",
+        "|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for std in stds:
         r = run_episodes(EPISODIC_ID.format("dense"), std, episodes)
         n = int(r["unstable"].sum())
         lines.append(
             f"| {std} | {n} / {episodes} | {n / episodes:.3f} | {np.median(r['max_speed']):.2f} "
-            f"| {r['max_speed'].max():.2f} | {r['return'].mean():.2f} |"
+            f"| {r['max_speed'].max():.2f} | {int((r['max_speed'] > FAST).sum())} "
+            f"| {r['return'].mean():.2f} |"
         )
         print(lines[-1], flush=True)
     return lines + [""]
@@ -137,19 +144,31 @@ def sine_rows() -> list[str]:
     return lines + [""]
 
 
+def mass_matrix(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+    """The joint-space inertia matrix ``M(q)``, shape ``(nv, nv)``, of ``data``'s state."""
+    full = np.zeros((model.nv, model.nv))
+    mujoco.mj_fullM(model, data, full)  # mujoco >= 4 signature
+    return full
+
+
 def pd_margin_rows() -> list[str]:
     env_id = EPISODIC_ID.format("dense")
     task_env = gymnasium.make(env_id).unwrapped.task_env
     model, data = task_env.model, mujoco.MjData(task_env.model)
     data.qpos[:7] = task_env.reset_qpos
     mujoco.mj_forward(model, data)
-    mass_matrix = np.zeros((model.nv, model.nv))
-    mujoco.mj_fullM(model, data, mass_matrix)  # mujoco >= 4 signature
-    inertia = np.diag(mass_matrix)[:7]
+    inertia = np.diag(mass_matrix(model, data))[:7]
     scale, dt = task_env._action_scale, task_env.dt
     kp = scale * np.array(EPISODIC_ENVS[env_id]["kp"])
     kd = scale * np.array(EPISODIC_ENVS[env_id]["kd"])
     row = " | ".join
+    eigen_rows = []
+    for q2 in (task_env.reset_qpos[1], 0.1, 0.06, 0.05, 0.02, 0.0):
+        data.qpos[:7] = task_env.reset_qpos
+        data.qpos[1] = q2
+        mujoco.mj_forward(model, data)
+        step = dt * np.linalg.inv(mass_matrix(model, data))[:7, :7] * kd
+        eigen_rows.append(f"| {q2:.4f} | {np.abs(np.linalg.eigvals(step)).max():.3f} |")
     return [
         "## 4. Joint-space inertia at the reset and the PD law's step sizes",
         "",
@@ -160,6 +179,12 @@ def pd_margin_rows() -> list[str]:
         "| I = M(q0)[j, j] (kg·m²) | " + row(f"{v:.4f}" for v in inertia) + " |",
         "| 10·Kd·dt / I | " + row(f"{v:.3f}" for v in kd * dt / inertia) + " |",
         "| 10·Kp·dt² / I | " + row(f"{v:.4f}" for v in kp * dt**2 / inertia) + " |",
+        "",
+        "Largest eigenvalue of dt·M⁻¹·10·Kd (stable below 2), the other joints at q0:",
+        "",
+        "| joint 2 (rad) | largest eigenvalue |",
+        "|---:|---:|",
+        *eigen_rows,
         "",
     ]
 

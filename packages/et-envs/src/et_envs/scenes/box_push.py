@@ -223,6 +223,17 @@ def _move_geom(spec: mujoco.MjSpec, geom: mujoco.MjsGeom, body: mujoco.MjsBody, 
     spec.delete(geom)
 
 
+def _check_pose(element, pos, quat) -> None:
+    """Raise if a kitchen body or geom is not where the re-parenting of `_add_hand` assumes."""
+    if not (
+        np.allclose(element.pos, pos, atol=1e-9) and np.allclose(element.quat, quat, atol=1e-6)
+    ):
+        raise RuntimeError(
+            f"the kitchen Franka assets changed: {element.name or element.meshname!r} is at "
+            f"pos {element.pos}, quat {element.quat}, expected {pos}, {quat}"
+        )
+
+
 def _convert_arm(spec: mujoco.MjSpec, damping, armature, u_max) -> mujoco.MjsBody:
     """Turn the kitchen chain into the reference's 7-DoF torque-controlled arm; returns link 7.
 
@@ -271,9 +282,11 @@ def _add_hand(spec: mujoco.MjSpec, link7: mujoco.MjsBody, finger_joints: bool) -
     hand = flange.add_body(name="hand", quat=list(HAND_QUAT))
     _set_inertial(hand, INERTIALS["hand"])
     for geom in [g for g in link7.geoms if g.meshname in ("hand_viz", "hand_col")]:
+        _check_pose(geom, FLANGE_POS, HAND_QUAT)
         _move_geom(spec, geom, hand, pose=((0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0)))
     for side, sign in (("left", 1.0), ("right", -1.0)):
         kitchen = spec.body(f"panda0_{side}finger")
+        _check_pose(kitchen, np.add(FLANGE_POS, FINGER_POS), HAND_QUAT)
         finger = hand.add_body(name=f"{side}_finger", pos=list(FINGER_POS))
         _set_inertial(finger, INERTIALS[finger.name])
         for geom in list(kitchen.geoms):
