@@ -3,7 +3,9 @@
 1. Stability of the undamped arm under PD tracking of random ProMP weights: the fraction of
    episodes MuJoCo flags as diverged, per weight standard deviation (weights ~ N(0, std²) per
    component, contexts from ``reset(seed=i)``), with the joint speeds reached and the number
-   of episodes in which some joint exceeds ``FAST`` rad/s (twice the fastest joint's bound).
+   of episodes in which some joint exceeds ``FAST`` rad/s (twice the fastest joint's bound),
+   and of those that chatter: some joint's velocity flips sign at more than ``FAST`` rad/s on
+   4 consecutive control steps (the held PD law overshooting, see 4.).
 2. Sliding fingers (the default, as in the reference: unactuated slides, damping 10) against
    welded ones (``finger_joints=False``): the same (context, weights) pairs on both models,
    per reward variant: rank correlation of the returns, median relative difference, mean
@@ -45,6 +47,18 @@ EPISODIC_ID = "ET/BoxPush-{}-episodic-v0"
 FAST = 2 * 2.61
 
 
+def chatters(qd: np.ndarray, steps: int = 4) -> bool:
+    """Whether some joint of ``qd`` (T, 7) flips the sign of its velocity at more than ``FAST``
+    rad/s on ``steps`` consecutive control steps."""
+    flips = (qd[1:] * qd[:-1] < 0) & (np.abs(qd[1:]) > FAST) & (np.abs(qd[:-1]) > FAST)
+    run = np.zeros(qd.shape[1], dtype=int)
+    for row in flips:
+        run = np.where(row, run + 1, 0)
+        if (run >= steps).any():
+            return True
+    return False
+
+
 def run_episodes(env_id: str, weight_std: float, episodes: int, **kwargs) -> dict[str, np.ndarray]:
     """Returns, divergence flags and joint speeds of ``episodes`` random-weight episodes.
 
@@ -53,7 +67,7 @@ def run_episodes(env_id: str, weight_std: float, episodes: int, **kwargs) -> dic
     """
     env = gymnasium.make(env_id, **kwargs)
     rng = np.random.default_rng(0)
-    returns, unstable, max_speed, final_speed = [], [], [], []
+    returns, unstable, max_speed, final_speed, chatter = [], [], [], [], []
     for i in range(episodes):
         env.reset(seed=i)
         weights = rng.normal(scale=weight_std, size=env.action_space.shape)
@@ -63,12 +77,14 @@ def run_episodes(env_id: str, weight_std: float, episodes: int, **kwargs) -> dic
         unstable.append(info["unstable"])
         max_speed.append(np.abs(qd).max())
         final_speed.append(np.linalg.norm(qd[-1]))
+        chatter.append(chatters(qd))
     env.close()
     return {
         "return": np.array(returns),
         "unstable": np.array(unstable),
         "max_speed": np.array(max_speed),
         "final_speed": np.array(final_speed),
+        "chatter": np.array(chatter),
     }
 
 
@@ -79,8 +95,9 @@ def stability_rows(stds, episodes: int) -> list[str]:
         f"`{EPISODIC_ID.format('dense')}`, {episodes} episodes per weight std.",
         "",
         "| weight std (rad) | unstable episodes | fraction | median max abs(qd) (rad/s) "
-        f"| largest max abs(qd) (rad/s) | episodes faster than {FAST:.2f} rad/s | mean return |",
-        "|---:|---:|---:|---:|---:|---:|---:|",
+        f"| largest max abs(qd) (rad/s) | episodes faster than {FAST:.2f} rad/s "
+        "| of which chatter | mean return |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for std in stds:
         r = run_episodes(EPISODIC_ID.format("dense"), std, episodes)
@@ -88,7 +105,7 @@ def stability_rows(stds, episodes: int) -> list[str]:
         lines.append(
             f"| {std} | {n} / {episodes} | {n / episodes:.3f} | {np.median(r['max_speed']):.2f} "
             f"| {r['max_speed'].max():.2f} | {int((r['max_speed'] > FAST).sum())} "
-            f"| {r['return'].mean():.2f} |"
+            f"| {int(r['chatter'].sum())} | {r['return'].mean():.2f} |"
         )
         print(lines[-1], flush=True)
     return lines + [""]
