@@ -1,7 +1,9 @@
-"""The episodic (black-box) env: one action = one ProMP weight vector = one whole episode.
+"""The episodic (black-box) env: one action = one MP weight vector = one whole episode.
 
 ``EpisodicEnv`` wraps a step-based :class:`~et_envs.base.TaskEnv`. Its observation is the task
-context, its action the flat MP weight vector (layout: :mod:`et_envs.movement.promp`), and one
+context, its action the flat weight vector of its movement primitive (``mp="promp"``, the
+default, layout: :mod:`et_envs.movement.promp`; ``mp="prodmp"``: :mod:`et_envs.movement.prodmp`),
+and one
 ``step`` turns the weights into a desired trajectory, tracks it with a PD controller on the
 step env's physics in a tight loop, and returns the episode return with ``terminated=True``.
 The loop runs the step env's own control, physics, recording and reward code, so an episode
@@ -13,8 +15,9 @@ equals stepping the step env with the same PD actions.
 - ``states``: ``(T, d_e)``, recorded states ``e_1..e_T`` (the task module documents the layout);
 - ``actions``: ``(T, dof)``, the PD actions sent to the step env;
 - ``step_rewards``: ``(T,)``; their sum is the returned reward;
-- ``initial_state``: ``(d_e,)``, ``e_0``; ``initial_position``: ``(dof,)``, ``q0`` of the
-  controlled joints (the trajectory's start); ``context``: the episode's context;
+- ``initial_state``: ``(d_e,)``, ``e_0``; ``initial_position``, ``initial_velocity``:
+  ``(dof,)``, ``q0`` and ``qd0`` of the controlled joints (the trajectory's start; a ProMP
+  ignores ``qd0``); ``context``: the episode's context;
 - ``n_steps``: steps executed (``T`` unless the simulation went unstable);
 - ``unstable``: the simulation diverged at step ``n_steps``; its reward is the task's
   ``unstable_penalty`` and the rows of ``states`` after it repeat the last valid state, the
@@ -33,7 +36,8 @@ from gymnasium import spaces
 from gymnasium.envs.registration import load_env_creator
 
 from et_envs.base import TaskEnv
-from et_envs.movement import PDController, ProMP
+from et_envs.movement import PDController, ProMP, make_primitive
+from et_envs.movement.primitive import split_primitive_options
 from et_envs.validation import checked_vector
 
 RENDER_MODES = ("rgb_array", "rgb_array_list")
@@ -44,15 +48,18 @@ class EpisodicEnv(gymnasium.Env[np.ndarray, np.ndarray]):
 
     Args:
         task: the step env, as a :class:`TaskEnv` subclass or its ``"module:Class"`` path.
-        n_basis: learned basis functions per joint (weights: ``dof * n_basis``).
-        bandwidth_factor, n_zero, weight_scale, duration: ProMP options (see :class:`ProMP`).
+        mp: the movement primitive, a name of :data:`et_envs.movement.MOVEMENT_PRIMITIVES`:
+            ``"promp"`` (:class:`~et_envs.movement.ProMP`) or ``"prodmp"``
+            (:class:`~et_envs.movement.ProDMP`).
         kp, kd: PD gains in action units per rad (per rad/s), scalar or one per joint.
         weight_bound: the action space is ``Box(-weight_bound, weight_bound)`` (rad). It is
             the range samplers such as SB3 draw and clip in; weights outside it are executed
             as given (only NaN/inf and wrong shapes are rejected).
         render_mode: ``"rgb_array"`` (the final frame) or ``"rgb_array_list"`` (one frame
             every ``render_every`` steps of the episode).
-        **task_kwargs: constructor arguments of the step env (e.g. ``reward="sparse"``).
+        **kwargs: the movement primitive's options (its constructor fields other than
+            ``dof``, ``T``, ``dt``, e.g. ``n_basis``, ``bandwidth_factor``, ``weight_scale``)
+            and the constructor arguments of the step env (e.g. ``reward="sparse"``).
     """
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 50}
@@ -61,11 +68,7 @@ class EpisodicEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         self,
         task: type[TaskEnv] | str,
         *,
-        n_basis: int = 5,
-        bandwidth_factor: float = 3.0,
-        n_zero: int = 1,
-        weight_scale: float = 1.0,
-        duration: float | None = None,
+        mp: str = "promp",
         kp: float | tuple[float, ...] = 1.0,
         kd: float | tuple[float, ...] = 0.1,
         weight_bound: float = np.pi,
@@ -73,8 +76,9 @@ class EpisodicEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         render_every: int = 1,
         width: int = 480,
         height: int = 480,
-        **task_kwargs: Any,
+        **kwargs: Any,
     ) -> None:
+        mp_options, task_kwargs = split_primitive_options(mp, kwargs)
         task_cls = load_env_creator(task) if isinstance(task, str) else task
         if not (isinstance(task_cls, type) and issubclass(task_cls, TaskEnv)):
             raise TypeError(f"EpisodicEnv: task must be a TaskEnv subclass, got {task_cls!r}")
@@ -90,16 +94,7 @@ class EpisodicEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         )
         env = self.task_env
         dof = len(range(env.model.nq)[env.controlled_qpos])
-        self.promp = ProMP(
-            dof=dof,
-            T=env.episode_length,
-            dt=env.dt,
-            n_basis=n_basis,
-            bandwidth_factor=bandwidth_factor,
-            n_zero=n_zero,
-            weight_scale=weight_scale,
-            duration=duration,
-        )
+        self.mp = make_primitive(mp, dof, env.episode_length, env.dt, **mp_options)
         low, high = env.action_space.low, env.action_space.high
         self.controller = PDController(
             kp=np.broadcast_to(kp, (dof,)), kd=np.broadcast_to(kd, (dof,)), low=low, high=high
@@ -113,7 +108,7 @@ class EpisodicEnv(gymnasium.Env[np.ndarray, np.ndarray]):
                 f"EpisodicEnv: weight_bound must be positive and finite, got {weight_bound!r}"
             )
         self.action_space = spaces.Box(
-            -weight_bound, weight_bound, shape=(self.promp.num_weights,), dtype=np.float64
+            -weight_bound, weight_bound, shape=(self.mp.num_weights,), dtype=np.float64
         )
         self._frames: list[np.ndarray] = []
         self._ready = False
@@ -122,6 +117,13 @@ class EpisodicEnv(gymnasium.Env[np.ndarray, np.ndarray]):
     def name(self) -> str:
         spec = getattr(self, "spec", None)
         return spec.id if spec is not None else f"Episodic({type(self.task_env).__name__})"
+
+    @property
+    def promp(self) -> ProMP:
+        """The ProMP of an ``mp="promp"`` env; other primitives are at :attr:`mp`."""
+        if not isinstance(self.mp, ProMP):
+            raise AttributeError(f"{self.name}: mp is a {type(self.mp).__name__}; use .mp")
+        return self.mp
 
     @property
     def context(self) -> np.ndarray:
@@ -165,7 +167,8 @@ class EpisodicEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         env, pd = self.task_env, self.controller
         T, data = env.episode_length, env.data
         q0 = data.qpos[env.controlled_qpos].copy()
-        q_des, qd_des = self.promp.trajectory(weights, q0)
+        qd0 = data.qvel[env.controlled_qvel].copy()
+        q_des, qd_des = self.mp.trajectory(weights, q0, qd0)
         states = np.empty((T + 1, env.state_dim))
         states[0] = env._states[0]
         actions = np.zeros((T, len(q0)))
@@ -205,6 +208,7 @@ class EpisodicEnv(gymnasium.Env[np.ndarray, np.ndarray]):
             states=states[1:],
             initial_state=states[0].copy(),
             initial_position=q0,
+            initial_velocity=qd0,
             actions=actions,
             step_rewards=rewards,
             context=self.context,

@@ -17,7 +17,9 @@ STEP_ENVS: dict[str, tuple[str, dict]] = {
     ),
 }
 
-#: Per-task ProMP and PD-controller defaults of the episodic variants (TASKS.md).
+#: Per-task movement-primitive and PD-controller defaults of the episodic variants (TASKS.md).
+#: The reference suite's ProDMP variants use these same values; the other ProDMP options are
+#: the defaults of :class:`et_envs.movement.ProDMP` (``shared/reference/prodmp_reference.json``).
 _MOVEMENT = {
     "Reacher5d": {"bandwidth_factor": 3.0, "kp": 1.0, "kd": 0.1},
     "HopperJump": {"bandwidth_factor": 3.0, "kp": 1.0, "kd": 0.1},
@@ -28,7 +30,22 @@ _MOVEMENT = {
     },
 }
 
-#: episodic id -> constructor kwargs of et_envs.episodic.EpisodicEnv
+#: The reference suite's ProDMP replanning configuration (its BoxPushingDenseReplan), as make
+#: kwargs of the task's episodic ids: ``gymnasium.make(id, **REPLANNING_PRESETS["BoxPush"])``.
+REPLANNING_PRESETS: dict[str, dict] = {
+    "BoxPush": {
+        "mp": "prodmp",
+        "replan_every": 25,
+        "max_plans": 4,
+        "bandwidth_factor": 3.0,
+        "weight_scale": 0.3,
+        "auto_scale_basis": True,
+        "disable_goal": True,
+    },
+}
+
+#: episodic id -> constructor kwargs of et_envs.replanning.make_episodic_env (an EpisodicEnv,
+#: or a ReplanningEnv when ``replan_every`` is given)
 EPISODIC_ENVS: dict[str, dict] = {
     step_id.replace("-v0", "-episodic-v0"): {
         "task": entry_point,
@@ -37,6 +54,8 @@ EPISODIC_ENVS: dict[str, dict] = {
     }
     for step_id, (entry_point, kwargs) in STEP_ENVS.items()
 }
+
+EPISODIC_ENTRY_POINT = "et_envs.replanning:make_episodic_env"
 
 STEP_IDS: tuple[str, ...] = tuple(STEP_ENVS)
 EPISODIC_IDS: tuple[str, ...] = tuple(EPISODIC_ENVS)
@@ -50,4 +69,4 @@ def register_all() -> None:
             gymnasium.register(id=env_id, entry_point=entry_point, kwargs=kwargs)
     for env_id, kwargs in EPISODIC_ENVS.items():
         if env_id not in gymnasium.registry:
-            gymnasium.register(id=env_id, entry_point="et_envs.episodic:EpisodicEnv", kwargs=kwargs)
+            gymnasium.register(id=env_id, entry_point=EPISODIC_ENTRY_POINT, kwargs=kwargs)

@@ -103,12 +103,17 @@ class ProMP:
             raise ValueError("ProMP: weights contain NaN or inf")
         return w.reshape(self.dof, self.n_basis)
 
-    def trajectory(self, w: np.ndarray, q0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def trajectory(
+        self, w: np.ndarray, q0: np.ndarray, qd0: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Desired trajectory for flat weights ``w`` starting from ``q0``.
 
         Args:
             w: shape ``(dof * n_basis,)``, joint-major weights (radians or metres per joint).
             q0: shape ``(dof,)``, the controlled joints' positions at reset.
+            qd0: ignored; accepted so that every movement primitive has one signature
+                (:class:`et_envs.movement.primitive.MovementPrimitive`). A ProMP's start
+                velocity is that of its basis.
 
         Returns:
             ``(q_des, qd_des)``, each of shape ``(T, dof)``: positions and velocities (per second).
