@@ -39,6 +39,7 @@ REPLANNING_PRESETS: dict[str, dict] = {
         "max_plans": 4,
         "bandwidth_factor": 3.0,
         "weight_scale": 0.3,
+        "goal_scale": 0.3,  # no effect with disable_goal; kept equal to the reference's
         "auto_scale_basis": True,
         "disable_goal": True,
     },
