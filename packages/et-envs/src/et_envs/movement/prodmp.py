@@ -44,6 +44,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from et_envs.validation import checked_vector
+
 
 @dataclass(frozen=True)
 class ProDMP:
@@ -144,22 +146,15 @@ class ProDMP:
         """Length of the flat weight vector, ``dof * weights_per_dof``."""
         return self.dof * self.weights_per_dof
 
-    @property
-    def times(self) -> np.ndarray:
-        """Control times ``t_k = k * dt`` of the rows ``k = 1..T``, shape ``(T,)``, seconds."""
-        return np.arange(1, self.T + 1) * self.dt
-
     def weight_matrix(self, w: np.ndarray) -> np.ndarray:
         """Validate flat weights and reshape them to ``W`` of shape ``(dof, weights_per_dof)``."""
-        w = np.asarray(w, dtype=np.float64)
-        if w.shape != (self.num_weights,):
+        if np.shape(w) != (self.num_weights,):
             goal = "" if self.disable_goal else " + 1 goal"
             raise ValueError(
                 f"ProDMP: weights must have shape ({self.num_weights},) = dof {self.dof} x "
-                f"(n_basis {self.n_basis}{goal}), got shape {w.shape}"
+                f"(n_basis {self.n_basis}{goal}), got shape {np.shape(w)}"
             )
-        if not np.all(np.isfinite(w)):
-            raise ValueError("ProDMP: weights contain NaN or inf")
+        w = checked_vector("weights", "ProDMP", w, (self.num_weights,))
         return w.reshape(self.dof, self.weights_per_dof)
 
     def trajectory(
@@ -194,7 +189,8 @@ class ProDMP:
                 f"ProDMP: need integers 0 <= start < stop <= T = {self.T}, "
                 f"got start={start!r}, stop={stop!r}"
             )
-        q0, qd0 = self._checked_state("q0", q0), self._checked_state("qd0", qd0)
+        q0 = checked_vector("q0", "ProDMP", q0, (self.dof,))
+        qd0 = checked_vector("qd0", "ProDMP", qd0, (self.dof,))
         rows = slice(start, stop + 1)
         forced_pos = self.basis_pos[rows] @ W.T  # (n + 1, dof), row 0 is the start
         forced_vel = self.basis_vel[rows] @ W.T
@@ -209,12 +205,6 @@ class ProDMP:
         q_des = y_pos[:, :1] * c1 + y_pos[:, 1:] * c2 + forced_pos[1:]
         qd_des = y_vel[:, :1] * c1 + y_vel[:, 1:] * c2 + forced_vel[1:]
         return q_des, qd_des
-
-    def _checked_state(self, name: str, value: np.ndarray) -> np.ndarray:
-        value = np.asarray(value, dtype=np.float64)
-        if value.shape != (self.dof,):
-            raise ValueError(f"ProDMP: {name} must have shape ({self.dof},), got {value.shape}")
-        return value
 
 
 def boundary_coefficients(hom_pos, hom_vel, residual_pos, residual_vel):
