@@ -3,9 +3,8 @@
 ``EpisodicEnv`` wraps a step-based :class:`~et_envs.base.TaskEnv`. Its observation is the task
 context, its action the flat weight vector of its movement primitive (``mp="promp"``, the
 default, layout: :mod:`et_envs.movement.promp`; ``mp="prodmp"``: :mod:`et_envs.movement.prodmp`),
-and one
-``step`` turns the weights into a desired trajectory, tracks it with a PD controller on the
-step env's physics in a tight loop, and returns the episode return with ``terminated=True``.
+and one ``step`` turns the weights into a desired trajectory, tracks it with a PD controller on
+the step env's physics in a tight loop, and returns the episode return with ``terminated=True``.
 The loop runs the step env's own control, physics, recording and reward code, so an episode
 equals stepping the step env with the same PD actions.
 

@@ -106,7 +106,10 @@ class ReplanningEnv(EpisodicEnv):
     def step(self, action) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Plan with weights ``action`` and execute the plan's segment of the episode."""
         if not self._ready:
-            raise RuntimeError(f"{self.name}: call reset() before the first step of an episode")
+            raise RuntimeError(
+                f"{self.name}: call reset() to start an episode (before the first step, and "
+                "after an episode ended)"
+            )
         weights = checked_vector("MP weights", self.name, action, self.action_space.shape)
         env = self.task_env
         T, start = env.episode_length, env._t
