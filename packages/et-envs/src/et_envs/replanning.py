@@ -17,7 +17,11 @@ when the simulation goes unstable (``terminated``, that step's reward is the tas
 
 Every segment runs the step env's own control, physics, recording and reward code on the step
 env's own episode buffers and counters, so the step env is left exactly as if it had been
-stepped with the same PD actions, and the rewards and observations are bitwise the step env's.
+stepped with the same PD actions, and the rewards and observations are bitwise the step env's
+(cumulative metrics in ``info`` such as BoxPush's ``episode_energy`` are summed in another
+order and may differ in the last bit). That means reading and writing the step env's episode
+state (``_states``, ``_actions``, ``_t``, ``_ended``, ``_last_obs``), as the episodic env's
+tight loop reads ``_states``.
 
 ``info`` of ``step`` (n = the plan's steps, ``stop - start``):
 

@@ -24,13 +24,13 @@ velocities are analytic in the basis. ``c1, c2`` are the only place the start en
 the 2x2 system that makes ``y`` and ``dy/dt`` equal to the given position and velocity at the
 plan's start time. That is what lets a new plan start exactly where the previous one was.
 
-Numerics, as in the reference suite (matched to < 4e-6 by ``tests/test_prodmp.py``): ``p1, p2``
-are pre-integrated by the cumulative trapezoid rule on a grid of step ``precompute_dt`` seconds
-over ``s in [0, precompute_length_factor]``; every basis value (``y1, y2`` included) at the
-control times is the linear interpolation of that grid. With ``auto_scale_basis`` each basis
-column is divided by its largest absolute position value on the grid; then the forcing weights
-are multiplied by ``weight_scale`` and the goal weights by ``goal_scale``. All scales are folded
-into the exposed basis arrays.
+Numerics, as in the reference suite (largest difference 3.6e-6; ``tests/test_prodmp.py``
+asserts 1e-5): ``p1, p2`` are pre-integrated by the cumulative trapezoid rule on a grid of step
+``precompute_dt`` seconds over ``s in [0, precompute_length_factor]``; every basis value
+(``y1, y2`` included) at the control times is the linear interpolation of that grid. With
+``auto_scale_basis`` each basis column is divided by its largest absolute position value on
+the grid; then the forcing weights are multiplied by ``weight_scale`` and the goal weights by
+``goal_scale``. All scales are folded into the exposed basis arrays.
 
 Weight layout: ``w = W.reshape(-1)`` for ``W`` of shape ``(dof, n_basis + 1)``: per joint its
 ``n_basis`` forcing weights, then its goal (an absolute joint position, radians or metres, before
