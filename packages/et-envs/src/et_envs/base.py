@@ -13,7 +13,10 @@ episode at once) compute them with one piece of code.
 
 from __future__ import annotations
 
+import logging
 from abc import abstractmethod
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any, ClassVar
 
 import gymnasium
@@ -21,17 +24,41 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from et_envs.validation import checked_context, checked_vector
+from et_envs.validation import checked_context, checked_options, checked_real, checked_vector
 
-# Warnings MuJoCo raises (and then resets mjData) when the simulation diverges; the counters
-# are zeroed by mj_resetData, which every reset() calls.
+# Warnings MuJoCo counts when the simulation diverges (it then resets mjData) or when it is
+# given a NaN / inf / huge control (it then ignores the control); the counters are zeroed by
+# mj_resetData, which every reset() calls.
 _DIVERGENCE_WARNINGS = np.array(
     [
         int(mujoco.mjtWarning.mjWARN_BADQPOS),
         int(mujoco.mjtWarning.mjWARN_BADQVEL),
         int(mujoco.mjtWarning.mjWARN_BADQACC),
+        int(mujoco.mjtWarning.mjWARN_BADCTRL),
     ]
 )
+
+#: MuJoCo's warnings during an env's physics go to this logger (level WARNING).
+MUJOCO_LOGGER = logging.getLogger("et_envs.mujoco")
+
+
+def _log_mujoco_warning(message: str) -> None:
+    MUJOCO_LOGGER.warning("MuJoCo: %s", message)
+
+
+@contextmanager
+def mujoco_warnings_logged() -> Iterator[None]:
+    """Route MuJoCo's warnings to :data:`MUJOCO_LOGGER` while the block runs.
+
+    MuJoCo's default warning handler prints to stdout and appends to ``MUJOCO_LOG.TXT`` in the
+    working directory. The handler is process-wide, so the previous one is restored on exit.
+    """
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(_log_mujoco_warning)
+    try:
+        yield
+    finally:
+        mujoco.set_mju_user_warning(previous)
 
 
 class TaskEnv(gymnasium.Env[np.ndarray, np.ndarray]):
@@ -39,8 +66,9 @@ class TaskEnv(gymnasium.Env[np.ndarray, np.ndarray]):
 
     Subclasses call :meth:`__init__` with their compiled model and constants, and implement the
     abstract methods. Episodes last exactly ``episode_length`` steps of ``dt`` seconds unless the
-    simulation goes unstable, which ends the episode with ``unstable_penalty`` and
-    ``info["unstable"] = True``.
+    simulation goes unstable (MuJoCo reports a diverging or non-finite state or control, or a
+    recorded state or reward is not finite), which ends the episode with ``unstable_penalty``,
+    ``info["unstable"] = True`` and, where the task defines success, ``is_success = False``.
 
     Attributes (for the episodic env and for users):
         model, data: the MuJoCo model and data.
@@ -88,7 +116,7 @@ class TaskEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         self.controlled_qpos = controlled_qpos
         self.controlled_qvel = controlled_qvel
         self.state_dim = int(state_dim)
-        self.unstable_penalty = float(unstable_penalty)
+        self.unstable_penalty = checked_real(self.name, "unstable_penalty", unstable_penalty)
         self.render_mode = render_mode
         self.width, self.height = int(width), int(height)
         self.metadata = {**type(self).metadata, "render_fps": int(round(1.0 / self.dt))}
@@ -111,9 +139,14 @@ class TaskEnv(gymnasium.Env[np.ndarray, np.ndarray]):
 
     # ------------------------------------------------------------------ task-specific pieces
 
+    #: Set by a wrapper that owns this env (the episodic env) to be named in messages instead.
+    owner_name: str | None = None
+
     @property
     def name(self) -> str:
-        """The env's name for messages (its registered id when made through gymnasium)."""
+        """The env's name for messages: its owner's, else its registered id, else its class."""
+        if self.owner_name is not None:
+            return self.owner_name
         spec = getattr(self, "spec", None)
         return spec.id if spec is not None else type(self).__name__
 
@@ -160,6 +193,15 @@ class TaskEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         """Whether the episode with recorded states ``e_0 .. e_T`` succeeded (None: undefined)."""
         return None
 
+    def outcome(self, states: np.ndarray, unstable: bool) -> bool | None:
+        """The episode's success: ``None`` where the task defines none, ``False`` if unstable.
+
+        The one rule the step env and the episodic env share; ``states`` are ``e_0 .. e_T``.
+        """
+        if type(self).is_success is TaskEnv.is_success:
+            return None
+        return False if unstable else self.is_success(states)
+
     #: Whether reaching success at ``t == T`` counts as termination rather than truncation.
     terminates_on_success: ClassVar[bool] = False
 
@@ -175,12 +217,7 @@ class TaskEnv(gymnasium.Env[np.ndarray, np.ndarray]):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Start an episode; ``options={"context": c}`` sets the context instead of sampling it."""
         super().reset(seed=seed)
-        options = dict(options or {})
-        context = options.pop("context", None)
-        if options:
-            raise ValueError(
-                f"{self.name}: unknown reset options {sorted(options)}; allowed: context"
-            )
+        context = checked_options(self.name, options, ("context",)).get("context")
         if context is None:
             context = self._sample_context()
         else:
@@ -204,21 +241,24 @@ class TaskEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         action = checked_vector("action", self.name, action, self.action_space.shape)
         t = self._t + 1
         self._actions[t - 1] = np.minimum(np.maximum(action, self._action_low), self._action_high)
-        stable = self.advance(self._actions[t - 1], self._states[t])
+        with mujoco_warnings_logged():
+            stable = self.advance(self._actions[t - 1], self._states[t])
         self._t = t
+        if stable and np.isfinite(self._states[t]).all():
+            terms = self.reward_terms(self._states[: t + 1], self._actions[:t], t - 1)
+            info = {key: float(value[-1]) for key, value in terms.items()}
+            stable = all(map(np.isfinite, info.values()))
         if not stable:
             self._ended = True
-            info: dict[str, Any] = {"unstable": True}
-            if self.is_success(self._states[: t + 1]) is not None:
-                info["is_success"] = False
+            info = {"unstable": True}
+            if (success := self.outcome(self._states[: t + 1], unstable=True)) is not None:
+                info["is_success"] = success
             return self._last_obs.copy(), self.unstable_penalty, True, False, info
-        terms = self.reward_terms(self._states[: t + 1], self._actions[:t], t - 1)
-        info = {key: float(value[-1]) for key, value in terms.items()}
         info["unstable"] = False
         terminated = truncated = False
         if t == self.episode_length:
             self._ended = True
-            success = self.is_success(self._states)
+            success = self.outcome(self._states, unstable=False)
             if success is not None:
                 info["is_success"] = success
             terminated = bool(success) and self.terminates_on_success
@@ -230,7 +270,8 @@ class TaskEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         """Apply one clipped action for ``frame_skip`` physics steps and record ``e_t``.
 
         Returns ``False`` when the simulation went unstable: MuJoCo met a NaN or huge position,
-        velocity or acceleration, counted the warning and silently reset ``mjData``.
+        velocity, acceleration or control, counted the warning and reset ``mjData`` (or ignored
+        the control). Callers wrap it in :func:`mujoco_warnings_logged`.
         """
         self._set_control(action)
         mujoco.mj_step(self.model, self.data, self.frame_skip)

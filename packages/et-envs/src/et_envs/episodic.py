@@ -15,12 +15,17 @@ equals stepping the step env with the same PD actions.
 - ``step_rewards``: ``(T,)``; their sum is the returned reward;
 - ``initial_state``: ``(d_e,)``, ``e_0``; ``initial_position``: ``(dof,)``, ``q0`` of the
   controlled joints (the trajectory's start); ``context``: the episode's context;
-- ``n_steps``: steps executed (``T`` unless the simulation went unstable);
-- ``unstable``: the simulation diverged at step ``n_steps``; its reward is the task's
-  ``unstable_penalty`` and the rows of ``states`` after it repeat the last valid state, the
-  rows of ``actions`` / ``step_rewards`` after it are 0;
+- ``n_steps``: steps executed (``T`` unless the episode went unstable);
+- ``unstable``: the episode ended at step ``n_steps`` because the simulation diverged there
+  (see :class:`~et_envs.base.TaskEnv`) or because the desired trajectory or its PD control is
+  not finite there (weights so large that ``Φ·W`` overflows); that step's reward is the task's
+  ``unstable_penalty``, the rows of ``states`` from it on repeat the last valid state, the rows
+  of ``actions`` / ``step_rewards`` after it are 0, and non-finite rows of
+  ``desired_trajectory`` are 0;
 - ``is_success`` where the task defines success, and every reward component / task metric of
-  the final step (e.g. ``distance``, ``max_height``) as a float.
+  the final step (e.g. ``distance``, ``max_height``) as a float (not for unstable episodes).
+
+The return, the observation and every array in ``info`` are always finite.
 """
 
 from __future__ import annotations
@@ -32,9 +37,9 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.envs.registration import load_env_creator
 
-from et_envs.base import TaskEnv
+from et_envs.base import TaskEnv, mujoco_warnings_logged
 from et_envs.movement import PDController, ProMP
-from et_envs.validation import checked_vector
+from et_envs.validation import checked_gains, checked_vector
 
 RENDER_MODES = ("rgb_array", "rgb_array_list")
 
@@ -46,7 +51,8 @@ class EpisodicEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         task: the step env, as a :class:`TaskEnv` subclass or its ``"module:Class"`` path.
         n_basis: learned basis functions per joint (weights: ``dof * n_basis``).
         bandwidth_factor, n_zero, weight_scale, duration: ProMP options (see :class:`ProMP`).
-        kp, kd: PD gains in action units per rad (per rad/s), scalar or one per joint.
+        kp, kd: PD gains in action units per rad (per rad/s), scalar or one per joint; finite
+            and ``>= 0``.
         weight_bound: the action space is ``Box(-weight_bound, weight_bound)`` (rad). It is
             the range samplers such as SB3 draw and clip in; weights outside it are executed
             as given (only NaN/inf and wrong shapes are rejected).
@@ -102,7 +108,10 @@ class EpisodicEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         )
         low, high = env.action_space.low, env.action_space.high
         self.controller = PDController(
-            kp=np.broadcast_to(kp, (dof,)), kd=np.broadcast_to(kd, (dof,)), low=low, high=high
+            kp=checked_gains("EpisodicEnv", "kp", kp, dof),
+            kd=checked_gains("EpisodicEnv", "kd", kd, dof),
+            low=low,
+            high=high,
         )
         self.render_mode = render_mode
         self.render_every = render_every
@@ -147,6 +156,7 @@ class EpisodicEnv(gymnasium.Env[np.ndarray, np.ndarray]):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Draw (or set, with ``options={"context": c}``) the context of the next episode."""
         super().reset(seed=seed)
+        self.task_env.owner_name = self.name
         _, info = self.task_env.reset(seed=seed, options=options)
         self._frames = []
         self._ready = True
@@ -165,53 +175,85 @@ class EpisodicEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         env, pd = self.task_env, self.controller
         T, data = env.episode_length, env.data
         q0 = data.qpos[env.controlled_qpos].copy()
-        q_des, qd_des = self.promp.trajectory(weights, q0)
+        with np.errstate(over="ignore", invalid="ignore"):  # overflow is caught below
+            q_des, qd_des = self.promp.trajectory(weights, q0)
+            feedforward = pd.feedforward(q_des, qd_des)
+        desired = np.concatenate([q_des, qd_des], axis=1)
+        # steps whose desired trajectory and PD feedforward are finite, i.e. can be executed
+        finite = np.isfinite(desired).all(axis=1) & np.isfinite(feedforward).all(axis=1)
+        n_finite = T if finite.all() else int(finite.argmin())
         states = np.empty((T + 1, env.state_dim))
         states[0] = env._states[0]
         actions = np.zeros((T, len(q0)))
-        feedforward = pd.feedforward(q_des, qd_des)
         pos, vel = env.controlled_qpos, env.controlled_qvel
         capture = self.render_mode == "rgb_array_list"
-        n_steps, unstable = T, False
-        for t in range(T):
-            pd.act(feedforward[t], data.qpos[pos], data.qvel[vel], out=actions[t])
-            if capture and t % self.render_every == 0:
-                self._frames.append(env.render())
-            if not env.advance(actions[t], states[t + 1]):
-                n_steps, unstable = t + 1, True
-                break
-        rewards = np.zeros(T)
-        info: dict[str, Any] = {}
+        n_steps, unstable = T, n_finite < T
+        with mujoco_warnings_logged():
+            for t in range(n_finite):
+                pd.act(feedforward[t], data.qpos[pos], data.qvel[vel], out=actions[t])
+                if capture and t % self.render_every == 0:
+                    self._frames.append(env.render())
+                if not env.advance(actions[t], states[t + 1]):
+                    n_steps, unstable = t + 1, True
+                    break
+            else:
+                if unstable:
+                    n_steps = n_finite + 1
         if unstable:
-            states[n_steps:] = states[n_steps - 1]
-            actions[n_steps:] = 0.0
-            if n_steps > 1:
-                rewards[: n_steps - 1] = env.reward_terms(
-                    states[:n_steps], actions[: n_steps - 1], 0
-                )["reward"]
-            rewards[n_steps - 1] = env.unstable_penalty
-            success = False if env.is_success(states) is not None else None
-        else:
-            terms = env.reward_terms(states, actions, 0)
-            rewards[:] = terms.pop("reward")
-            info.update({key: float(value[-1]) for key, value in terms.items()})
-            success = env.is_success(states)
+            desired[n_finite:] = 0.0
+        info, rewards = self._score(states, actions, n_steps, unstable)
         if self.render_mode is not None:
             self._frames.append(env.render())
-        if success is not None:
-            info["is_success"] = bool(success)
         info.update(
-            desired_trajectory=np.concatenate([q_des, qd_des], axis=1),
+            desired_trajectory=desired,
             states=states[1:],
             initial_state=states[0].copy(),
             initial_position=q0,
             actions=actions,
             step_rewards=rewards,
             context=self.context,
-            n_steps=n_steps,
-            unstable=unstable,
         )
         return info
+
+    def _score(
+        self, states: np.ndarray, actions: np.ndarray, n_steps: int, unstable: bool
+    ) -> tuple[dict[str, Any], np.ndarray]:
+        """Step rewards and the scalar ``info`` of an episode that ran ``n_steps`` steps.
+
+        ``states`` (T + 1, d_e) and ``actions`` (T, dof) are completed in place for an unstable
+        episode. A stable episode whose states or rewards are not finite (a safety net: MuJoCo
+        flags divergence before that) is scored as unstable at its first such step.
+        """
+        env = self.task_env
+        T = env.episode_length
+        rewards = np.zeros(T)
+        info: dict[str, Any] = {}
+        if not unstable:
+            terms = env.reward_terms(states, actions, 0)
+            rewards[:] = terms.pop("reward")
+            info.update({key: float(value[-1]) for key, value in terms.items()})
+            finite = np.isfinite(states[1:]).all(axis=1) & np.isfinite(rewards)
+            if finite.all() and all(map(np.isfinite, info.values())):
+                success = env.outcome(states, unstable=False)
+                if success is not None:
+                    info["is_success"] = bool(success)
+                info.update(n_steps=T, unstable=False)
+                return info, rewards
+            n_steps = int(finite.argmin()) + 1 if not finite.all() else T
+            rewards[:] = 0.0
+            info = {}
+        states[n_steps:] = states[n_steps - 1]
+        actions[n_steps:] = 0.0
+        if n_steps > 1:
+            rewards[: n_steps - 1] = env.reward_terms(states[:n_steps], actions[: n_steps - 1], 0)[
+                "reward"
+            ]
+        rewards[n_steps - 1] = env.unstable_penalty
+        success = env.outcome(states, unstable=True)
+        if success is not None:
+            info["is_success"] = bool(success)
+        info.update(n_steps=n_steps, unstable=True)
+        return info, rewards
 
     def render(self) -> np.ndarray | list[np.ndarray] | None:
         """The final frame (``rgb_array``) or the episode's frames (``rgb_array_list``)."""

@@ -32,6 +32,10 @@ class PDController:
         shapes = {name: value.shape for name, value in arrays.items()}
         if len(set(shapes.values())) != 1:
             raise ValueError(f"PDController: kp, kd, low, high must share one shape, got {shapes}")
+        if not all(np.isfinite(value).all() for value in arrays.values()):
+            raise ValueError(f"PDController: kp, kd, low, high must be finite, got {arrays}")
+        if np.any(arrays["kp"] < 0) or np.any(arrays["kd"] < 0):
+            raise ValueError(f"PDController: gains must be >= 0, got kp={self.kp}, kd={self.kd}")
         if np.any(arrays["low"] > arrays["high"]):
             raise ValueError("PDController: low must not exceed high")
 

@@ -61,6 +61,11 @@ class ProMP:
             raise ValueError(f"ProMP: n_zero must be a non-negative integer, got {self.n_zero!r}")
         if self.n_zero + self.n_basis < 2:
             raise ValueError("ProMP: need at least 2 centres (n_zero + n_basis >= 2)")
+        if self.n_zero > self.n_basis:
+            raise ValueError(
+                f"ProMP: n_zero ({self.n_zero}) must not exceed n_basis ({self.n_basis}): the "
+                "zero-start basis functions would cover most of the phase"
+            )
         for name in ("dt", "bandwidth_factor", "weight_scale"):
             value = getattr(self, name)
             if not np.isfinite(value) or value <= 0:

@@ -179,6 +179,40 @@ def box_push_success(
     )
 
 
+def check_goal_region(
+    box_start, goal_x_range, goal_y_range, min_goal_distance: float, success_distance: float
+) -> None:
+    """Raise ``ValueError`` unless goals can be sampled that are not solved at reset.
+
+    The sampler draws xy in ``goal_x_range × goal_y_range`` until the goal is at least
+    ``min_goal_distance`` (m) from ``box_start``; that must be possible (else it would loop
+    forever) and must exclude goals within ``success_distance`` of the start (solved at reset).
+    """
+    region = np.array([goal_x_range, goal_y_range], dtype=np.float64)
+    start = np.asarray(box_start, dtype=np.float64)
+    numbers = (min_goal_distance, success_distance)
+    if region.shape != (2, 2) or start.shape != (2,):
+        raise ValueError(
+            f"BoxPush: goal_x_range, goal_y_range must be (low, high) pairs and box_start an "
+            f"(x, y) pair, got {goal_x_range!r}, {goal_y_range!r}, {box_start!r}"
+        )
+    if not (np.isfinite(region).all() and np.isfinite(start).all() and np.isfinite(numbers).all()):
+        raise ValueError("BoxPush: goal ranges, box_start and goal distances must be finite")
+    if (region[:, 0] > region[:, 1]).any():
+        raise ValueError(f"BoxPush: goal ranges need low <= high, got {region.tolist()}")
+    if not 0.0 < success_distance < min_goal_distance:
+        raise ValueError(
+            f"BoxPush: need 0 < success_distance ({success_distance}) < min_goal_distance "
+            f"({min_goal_distance}), or a sampled goal could be solved at reset"
+        )
+    farthest = np.abs(region - start[:, None]).max(axis=1)
+    if np.hypot(*farthest) < min_goal_distance:
+        raise ValueError(
+            f"BoxPush: no goal in x {region[0].tolist()}, y {region[1].tolist()} is at least "
+            f"min_goal_distance {min_goal_distance} m from the box start {start.tolist()}"
+        )
+
+
 def yaw_quaternion(yaw: float) -> np.ndarray:
     """Unit quaternion (w, x, y, z) of a rotation by ``yaw`` rad about the world z axis."""
     return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
@@ -250,6 +284,9 @@ class BoxPushEnv(TaskEnv):
         if reward not in REWARD_VARIANTS:
             raise ValueError(f"BoxPush: reward must be one of {REWARD_VARIANTS}, got {reward!r}")
         self.reward = reward
+        check_goal_region(
+            box_start, goal_x_range, goal_y_range, min_goal_distance, success_distance
+        )
         self.box_start = np.array(box_start, dtype=np.float64)
         self.min_goal_distance = float(min_goal_distance)
         self.success_distance = float(success_distance)

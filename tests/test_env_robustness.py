@@ -1,0 +1,179 @@
+"""Hostile and careless inputs to the env suite: finite results, flagged instability, clear errors.
+
+The probes of issue 12: extreme MP weights, NaN / wrong-length gains, non-numeric actions and
+reset options, nonsense constructor values, and MuJoCo's log file in the working directory.
+"""
+
+import logging
+
+import gymnasium
+import mujoco
+import numpy as np
+import pytest
+
+from et_envs import EPISODIC_IDS, STEP_IDS
+
+pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
+
+HUGE = np.finfo(np.float64).max
+REACHER = "ET/Reacher5d-dense-episodic-v0"
+N_FUZZ = 200  # extreme-weight episodes per episodic id (benchmarks/fuzz_envs.py runs more)
+
+
+def assert_all_finite(ret, obs, info):
+    assert np.isfinite(ret)
+    assert np.isfinite(obs).all()
+    for key, value in info.items():
+        assert np.isfinite(np.asarray(value, dtype=np.float64)).all(), key
+
+
+def extreme_weights(rng, size):
+    """Weights of magnitude 10^U(200, 308.25) (up to the largest float); random signs, or one
+    sign for all (half the draws: those overflow in ``Φ·W``)."""
+    magnitude = 10.0 ** rng.uniform(200.0, np.log10(HUGE), size=size)
+    signs = rng.choice([-1.0, 1.0], size=size if rng.random() < 0.5 else 1)
+    return np.minimum(magnitude, HUGE) * signs
+
+
+@pytest.mark.parametrize("env_id", EPISODIC_IDS)
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_largest_float_weights_end_unstable_with_the_penalty(env_id, sign):
+    env = gymnasium.make(env_id)
+    env.reset(seed=0)
+    obs, ret, terminated, truncated, info = env.step(np.full(env.action_space.shape, sign * HUGE))
+    assert_all_finite(ret, obs, info)
+    assert terminated and not truncated
+    assert info["unstable"] is True
+    penalty = env.unwrapped.task_env.unstable_penalty
+    assert info["step_rewards"][info["n_steps"] - 1] == penalty
+    assert not info["step_rewards"][info["n_steps"] :].any()
+    assert info.get("is_success", False) is False
+
+
+@pytest.mark.parametrize("env_id", EPISODIC_IDS)
+def test_fuzz_extreme_weights_always_finite_and_flagged(env_id):
+    env = gymnasium.make(env_id).unwrapped
+    promp = env.promp
+    rng = np.random.default_rng(0)
+    env.reset(seed=0)
+    n_unstable = n_not_finite = 0
+    for _ in range(N_FUZZ):
+        w = extreme_weights(rng, env.action_space.shape)
+        obs, ret, _, _, info = env.step(w)
+        assert_all_finite(ret, obs, info)
+        with np.errstate(over="ignore", invalid="ignore"):
+            q_des, qd_des = promp.trajectory(w, info["initial_position"])
+            ff = env.controller.feedforward(q_des, qd_des)
+        if not (np.isfinite(q_des).all() and np.isfinite(qd_des).all() and np.isfinite(ff).all()):
+            assert info["unstable"]
+            n_not_finite += 1
+        n_unstable += info["unstable"]
+        env.reset()
+    assert n_unstable >= n_not_finite
+
+
+def test_no_mujoco_log_in_the_working_directory(tmp_path, monkeypatch, caplog):
+    monkeypatch.chdir(tmp_path)
+    env = gymnasium.make("ET/Reacher5d-dense-v0")
+    env.reset(seed=0)
+    env.unwrapped.data.qvel[:] = 1e12  # MuJoCo's BADQVEL: it warns and resets mjData
+    with caplog.at_level(logging.WARNING, logger="et_envs.mujoco"):
+        obs, ret, terminated, _, info = env.step(np.zeros(5))
+    assert info["unstable"] and terminated and ret == -200.0 and np.isfinite(obs).all()
+    assert any("MuJoCo" in record.getMessage() for record in caplog.records)
+    episodic = gymnasium.make("ET/BoxPush-dense-episodic-v0")
+    episodic.reset(seed=0)
+    episodic.step(np.full(35, HUGE))
+    assert list(tmp_path.iterdir()) == []
+    assert mujoco.get_mju_user_warning() is None  # the previous handler is restored
+
+
+def test_diverged_step_env_is_flagged_and_finite():
+    env = gymnasium.make("ET/BoxPush-sparse-v0")
+    env.reset(seed=0)
+    env.unwrapped.data.qvel[:] = 1e12
+    obs, ret, terminated, truncated, info = env.step(np.zeros(7))
+    assert (terminated, truncated, ret) == (True, False, -50.0)
+    assert info == {"unstable": True, "is_success": False}
+    assert np.isfinite(obs).all()
+
+
+@pytest.mark.parametrize(
+    "kwargs, error, match",
+    [
+        (dict(kp=float("nan")), ValueError, "kp must be finite"),
+        (dict(kd=float("inf")), ValueError, "kd must be finite"),
+        (dict(kp=-1.0), ValueError, ">= 0"),
+        (dict(kd=(0.1, 0.1)), ValueError, r"one entry per controlled joint \(5\)"),
+        (dict(kp="abc"), TypeError, "kp must be a number"),
+        (dict(unstable_penalty=float("nan")), ValueError, "unstable_penalty must be finite"),
+        (dict(unstable_penalty="x"), TypeError, "unstable_penalty must be a real number"),
+        (dict(n_basis=2, n_zero=3), ValueError, "n_zero .* must not exceed n_basis"),
+    ],
+)
+def test_bad_constructor_values_are_refused_at_make(kwargs, error, match):
+    with pytest.raises(error, match=match):
+        gymnasium.make(REACHER, **kwargs)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(goal_x_range=(0.4, 0.4), goal_y_range=(0.3, 0.3)), "no goal in x"),
+        (dict(min_goal_distance=0.0), "success_distance .* < min_goal_distance"),
+        (dict(min_goal_distance=2.0), "no goal in x"),
+        (dict(goal_x_range=(0.6, 0.3)), "low <= high"),
+        (dict(success_distance=float("nan")), "finite"),
+    ],
+)
+def test_box_push_goal_region_is_checked_at_make(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        gymnasium.make("ET/BoxPush-dense-v0", **kwargs)
+
+
+@pytest.mark.parametrize("env_id", [STEP_IDS[0], EPISODIC_IDS[0]])
+@pytest.mark.parametrize("options", ["abc", 5, ["context"]])
+def test_reset_options_must_be_a_dict(env_id, options):
+    env = gymnasium.make(env_id)
+    with pytest.raises(TypeError, match=f"{env_id}: reset options must be None or a dict"):
+        env.reset(options=options)
+
+
+BAD_ACTIONS = {
+    "letters": (lambda shape: "abc", TypeError),
+    "digit string": (lambda shape: "1", TypeError),
+    "bytes": (lambda shape: b"1", TypeError),
+    "dict": (lambda shape: {"a": 1.0}, TypeError),
+    "ragged list": (lambda shape: [[1.0, 2.0], [3.0]], ValueError),
+    "complex": (lambda shape: np.ones(shape, dtype=complex), TypeError),
+    "bool": (lambda shape: np.ones(shape, dtype=bool), TypeError),
+    "objects": (lambda shape: [{}] * shape[0], TypeError),
+}
+
+
+@pytest.mark.parametrize("env_id", [STEP_IDS[0], EPISODIC_IDS[0]])
+@pytest.mark.parametrize("kind", BAD_ACTIONS)
+def test_non_numeric_actions_are_refused(env_id, kind):
+    make_action, error = BAD_ACTIONS[kind]
+    env = gymnasium.make(env_id)
+    env.reset(seed=0)
+    with pytest.raises(error, match=env_id):
+        env.step(make_action(env.action_space.shape))
+
+
+def test_integer_and_float32_actions_still_work():
+    env = gymnasium.make(REACHER)
+    env.reset(seed=0)
+    _, ret_int, _, _, _ = env.step(np.zeros(25, dtype=np.int64))
+    env.reset(seed=0)
+    _, ret_float, _, _, _ = env.step(np.zeros(25, dtype=np.float32))
+    assert ret_int == ret_float
+
+
+def test_episodic_messages_name_the_env_id_not_the_step_class():
+    env = gymnasium.make(REACHER)
+    with pytest.raises(ValueError, match=REACHER) as caught:
+        env.reset(options={"context": [5.0, 5.0]})
+    assert "Reacher5dEnv" not in str(caught.value)
+    with pytest.raises(ValueError, match=REACHER):
+        env.reset(options={"goal": 1})
