@@ -11,6 +11,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from benchmarks.fuzz_envs import all_finite, fuzz_episodic, fuzz_step
 from et_envs import EPISODIC_IDS, STEP_IDS
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
@@ -20,28 +21,13 @@ REACHER = "ET/Reacher5d-dense-episodic-v0"
 N_FUZZ = 200  # extreme-weight episodes per episodic id (benchmarks/fuzz_envs.py runs more)
 
 
-def assert_all_finite(ret, obs, info):
-    assert np.isfinite(ret)
-    assert np.isfinite(obs).all()
-    for key, value in info.items():
-        assert np.isfinite(np.asarray(value, dtype=np.float64)).all(), key
-
-
-def extreme_weights(rng, size):
-    """Weights of magnitude 10^U(200, 308.25) (up to the largest float); random signs, or one
-    sign for all (half the draws: those overflow in ``Φ·W``)."""
-    magnitude = 10.0 ** rng.uniform(200.0, np.log10(HUGE), size=size)
-    signs = rng.choice([-1.0, 1.0], size=size if rng.random() < 0.5 else 1)
-    return np.minimum(magnitude, HUGE) * signs
-
-
 @pytest.mark.parametrize("env_id", EPISODIC_IDS)
 @pytest.mark.parametrize("sign", [1.0, -1.0])
 def test_largest_float_weights_end_unstable_with_the_penalty(env_id, sign):
     env = gymnasium.make(env_id)
     env.reset(seed=0)
     obs, ret, terminated, truncated, info = env.step(np.full(env.action_space.shape, sign * HUGE))
-    assert_all_finite(ret, obs, info)
+    assert all_finite(ret, obs, info)
     assert terminated and not truncated
     assert info["unstable"] is True
     penalty = env.unwrapped.task_env.unstable_penalty
@@ -52,24 +38,14 @@ def test_largest_float_weights_end_unstable_with_the_penalty(env_id, sign):
 
 @pytest.mark.parametrize("env_id", EPISODIC_IDS)
 def test_fuzz_extreme_weights_always_finite_and_flagged(env_id):
-    env = gymnasium.make(env_id).unwrapped
-    promp = env.promp
-    rng = np.random.default_rng(0)
-    env.reset(seed=0)
-    n_unstable = n_not_finite = 0
-    for _ in range(N_FUZZ):
-        w = extreme_weights(rng, env.action_space.shape)
-        obs, ret, _, _, info = env.step(w)
-        assert_all_finite(ret, obs, info)
-        with np.errstate(over="ignore", invalid="ignore"):
-            q_des, qd_des = promp.trajectory(w, info["initial_position"])
-            ff = env.controller.feedforward(q_des, qd_des)
-        if not (np.isfinite(q_des).all() and np.isfinite(qd_des).all() and np.isfinite(ff).all()):
-            assert info["unstable"]
-            n_not_finite += 1
-        n_unstable += info["unstable"]
-        env.reset()
-    assert n_unstable >= n_not_finite
+    counts = fuzz_episodic(env_id, N_FUZZ, seed=0)
+    assert counts["episodes"] == N_FUZZ and counts["bad"] == 0
+    assert counts["unstable"] >= counts["non-finite trajectory"]
+
+
+@pytest.mark.parametrize("env_id", STEP_IDS)
+def test_fuzz_huge_actions_on_step_envs(env_id):
+    assert fuzz_step(env_id, 300, seed=0)["bad"] == 0
 
 
 def test_no_mujoco_log_in_the_working_directory(tmp_path, monkeypatch, caplog):

@@ -1,0 +1,169 @@
+"""Fuzz the env suite with extreme inputs and count what comes back (a check, not a test).
+
+Episodic ids: ``--episodes`` episodes each with extreme MP weights (:func:`extreme_weights`:
+magnitudes ``10^U(lo, 308.25)`` up to the largest float, per-weight or shared signs). Step ids:
+``--steps`` steps each with actions far outside the action box (they are clipped) and random
+resets. Every return, observation and ``info`` array must be finite, an episode whose desired
+trajectory or PD feedforward is not finite must be flagged ``info["unstable"]``, nothing may
+raise, and nothing may be written into the working directory (MuJoCo's ``MUJOCO_LOG.TXT``); the
+run prints the counts and exits 1 if any of that failed.
+
+    python -m benchmarks.fuzz_envs [--episodes 2000] [--steps 20000] [--out FILE.md]
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+import tempfile
+import warnings
+from pathlib import Path
+
+import gymnasium
+import numpy as np
+
+import et_envs
+from benchmarks.provenance import command_line, header
+from et_agent.checkpoint import write_text_atomic
+
+HUGE = np.finfo(np.float64).max
+
+
+def extreme_weights(rng: np.random.Generator, size: tuple[int, ...], lo: float = 0.0) -> np.ndarray:
+    """Weights of magnitude ``10^U(lo, log10(float max))``; random signs per weight, or one
+    sign for all (half the draws: those overflow in ``Φ·W`` where the basis allows)."""
+    magnitude = np.minimum(10.0 ** rng.uniform(lo, np.log10(HUGE), size=size), HUGE)
+    return magnitude * rng.choice([-1.0, 1.0], size=size if rng.random() < 0.5 else 1)
+
+
+def all_finite(ret: float, obs: np.ndarray, info: dict) -> bool:
+    """Whether the return, the observation and every ``info`` value are finite."""
+    values = [ret, obs, *info.values()]
+    return all(np.isfinite(np.asarray(value, dtype=np.float64)).all() for value in values)
+
+
+def trajectory_finite(env, weights: np.ndarray, q0: np.ndarray) -> bool:
+    """Whether the episodic env's desired trajectory and PD feedforward for ``weights`` are."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        q_des, qd_des = env.promp.trajectory(weights, q0)
+        feedforward = env.controller.feedforward(q_des, qd_des)
+    return all(np.isfinite(x).all() for x in (q_des, qd_des, feedforward))
+
+
+def fuzz_episodic(env_id: str, episodes: int, seed: int) -> dict[str, int]:
+    """Counts over ``episodes`` extreme-weight episodes of ``env_id``."""
+    env = gymnasium.make(env_id).unwrapped
+    rng = np.random.default_rng(seed)
+    counts = dict.fromkeys(["episodes", "unstable", "non-finite trajectory", "bad"], 0)
+    env.reset(seed=seed)
+    for episode in range(episodes):
+        weights = extreme_weights(rng, env.action_space.shape, lo=0.0 if episode % 2 else 200.0)
+        try:
+            obs, ret, _, _, info = env.step(weights)
+            finite_trajectory = trajectory_finite(env, weights, info["initial_position"])
+            ok = all_finite(ret, obs, info) and (finite_trajectory or info["unstable"])
+        except Exception as error:  # noqa: BLE001 - a fuzzer counts every failure
+            print(f"{env_id}: episode {episode} raised {error!r}", file=sys.stderr)
+            ok, finite_trajectory, info = False, True, {"unstable": False}
+        counts["episodes"] += 1
+        counts["unstable"] += bool(info["unstable"])
+        counts["non-finite trajectory"] += not finite_trajectory
+        counts["bad"] += not ok
+        env.reset()
+    return counts
+
+
+def fuzz_step(env_id: str, steps: int, seed: int) -> dict[str, int]:
+    """Counts over ``steps`` steps of ``env_id`` with actions up to ±float max (clipped)."""
+    env = gymnasium.make(env_id).unwrapped
+    rng = np.random.default_rng(seed)
+    counts = dict.fromkeys(["steps", "episodes", "unstable", "bad"], 0)
+    env.reset(seed=seed)
+    for step in range(steps):
+        action = extreme_weights(rng, env.action_space.shape)
+        try:
+            obs, ret, terminated, truncated, info = env.step(action)
+            ok = all_finite(ret, obs, info)
+        except Exception as error:  # noqa: BLE001 - a fuzzer counts every failure
+            print(f"{env_id}: step {step} raised {error!r}", file=sys.stderr)
+            ok, terminated, truncated, info = False, True, False, {"unstable": False}
+        counts["steps"] += 1
+        counts["unstable"] += bool(info["unstable"])
+        counts["bad"] += not ok
+        if terminated or truncated:
+            counts["episodes"] += 1
+            env.reset()
+    return counts
+
+
+class _Counter(logging.Handler):
+    """Counts the records it receives (MuJoCo's warnings), printing none."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.count = 0
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.count += 1
+
+
+def render(
+    rows: list[tuple[str, dict[str, int]]], leftovers: list[str], n_warnings: int, command: str
+) -> str:
+    """The markdown report: one table per kind of id, then the working-directory check."""
+    lines = [header("Env fuzzing: extreme weights and actions", command), ""]
+    for kind in ("episodes", "steps"):
+        chosen = [(env_id, counts) for env_id, counts in rows if kind in counts]
+        if not chosen:
+            continue
+        keys = list(chosen[0][1])
+        lines += [f"| id | {' | '.join(keys)} |", "|---|" + "---:|" * len(keys)]
+        lines += [f"| {i} | " + " | ".join(f"{c[k]:,}" for k in keys) + " |" for i, c in chosen]
+        lines.append("")
+    lines.append(f"Files written into the working directory: {leftovers or 'none'}.")
+    lines.append(f"MuJoCo warnings routed to the `et_envs.mujoco` logger: {n_warnings:,}.")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--episodes", type=int, default=2000, help="episodes per episodic id")
+    parser.add_argument("--steps", type=int, default=20000, help="steps per step-based id")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--ids", nargs="+", default=list(et_envs.ENV_IDS), choices=et_envs.ENV_IDS)
+    parser.add_argument("--out", type=Path, default=None, help="also write the report here")
+    args = parser.parse_args(argv)
+    warnings.filterwarnings("ignore", category=UserWarning)  # gymnasium's checker on NaN-free
+    out = args.out.resolve() if args.out else None
+    mujoco_logger, counter = logging.getLogger("et_envs.mujoco"), _Counter()
+    mujoco_logger.addHandler(counter)
+    mujoco_logger.propagate = False
+    rows = []
+    cwd = os.getcwd()
+    with tempfile.TemporaryDirectory() as scratch:
+        os.chdir(scratch)  # an empty working directory: MuJoCo would put its log here
+        try:
+            for env_id in args.ids:
+                if env_id in et_envs.EPISODIC_IDS:
+                    counts = fuzz_episodic(env_id, args.episodes, args.seed)
+                else:
+                    counts = fuzz_step(env_id, args.steps, args.seed)
+                rows.append((env_id, counts))
+                print(f"{env_id}: {counts}", flush=True)
+            leftovers = sorted(os.listdir(scratch))
+        finally:
+            os.chdir(cwd)
+    report = render(rows, leftovers, counter.count, command_line("benchmarks.fuzz_envs"))
+    print(f"\n{report}")
+    if out is not None:
+        write_text_atomic(out, report)
+        print(f"written to {out}")
+    return int(bool(leftovers) or any(counts["bad"] for _, counts in rows))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
