@@ -113,9 +113,17 @@ def render(
     rows: list[tuple[str, dict[str, int]]], leftovers: list[str], n_warnings: int, command: str
 ) -> str:
     """The markdown report: one table per kind of id, then the working-directory check."""
-    lines = [header("Env fuzzing: extreme weights and actions", command), ""]
-    for kind in ("episodes", "steps"):
-        chosen = [(env_id, counts) for env_id, counts in rows if kind in counts]
+    lines = [
+        header("Env fuzzing: extreme weights and actions", command),
+        "Episodic ids: MP weights of magnitude 10^U(0, 308.25) (odd episodes) or 10^U(200, "
+        "308.25) (even episodes), capped at the largest float, with per-weight or shared random "
+        "signs. Step ids: actions drawn the same way from 10^U(0, 308.25) (clipped to the "
+        "action box). `bad`: a non-finite return / observation / info value, a non-finite "
+        "desired trajectory not flagged `unstable`, or an exception; it must be 0.",
+        "",
+    ]
+    for episodic in (True, False):
+        chosen = [(i, counts) for i, counts in rows if (i in et_envs.EPISODIC_IDS) == episodic]
         if not chosen:
             continue
         keys = list(chosen[0][1])

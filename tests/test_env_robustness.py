@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from benchmarks.fuzz_envs import all_finite, fuzz_episodic, fuzz_step
+from benchmarks.fuzz_envs import main as fuzz_main
 from et_envs import EPISODIC_IDS, STEP_IDS
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
@@ -153,3 +154,13 @@ def test_episodic_messages_name_the_env_id_not_the_step_class():
     assert "Reacher5dEnv" not in str(caught.value)
     with pytest.raises(ValueError, match=REACHER):
         env.reset(options={"goal": 1})
+
+
+def test_fuzz_script_reports_counts_and_leaves_the_cwd_clean(tmp_path, capsys):
+    out = tmp_path / "fuzz.md"
+    ids = ["ET/Reacher5d-dense-v0", REACHER]
+    assert fuzz_main(["--episodes", "3", "--steps", "5", "--ids", *ids, "--out", str(out)]) == 0
+    report = out.read_text()
+    assert "| ET/Reacher5d-dense-episodic-v0 | 3 |" in report
+    assert "| ET/Reacher5d-dense-v0 | 5 |" in report
+    assert "working directory: none" in report and "- command:" in report
