@@ -52,47 +52,43 @@ def trajectory_finite(env, weights: np.ndarray, q0: np.ndarray) -> bool:
     return all(np.isfinite(x).all() for x in (q_des, qd_des, feedforward))
 
 
-def fuzz_episodic(env_id: str, episodes: int, seed: int) -> dict[str, int]:
-    """Counts over ``episodes`` extreme-weight episodes of ``env_id``."""
-    env = gymnasium.make(env_id).unwrapped
-    rng = np.random.default_rng(seed)
-    counts = dict.fromkeys(["episodes", "unstable", "non-finite trajectory", "bad"], 0)
-    env.reset(seed=seed)
-    for episode in range(episodes):
-        weights = extreme_weights(rng, env.action_space.shape, lo=0.0 if episode % 2 else 200.0)
-        try:
-            obs, ret, _, _, info = env.step(weights)
-            finite_trajectory = trajectory_finite(env, weights, info["initial_position"])
-            ok = all_finite(ret, obs, info) and (finite_trajectory or info["unstable"])
-        except Exception as error:  # noqa: BLE001 - a fuzzer counts every failure
-            print(f"{env_id}: episode {episode} raised {error!r}", file=sys.stderr)
-            ok, finite_trajectory, info = False, True, {"unstable": False}
-        counts["episodes"] += 1
-        counts["unstable"] += bool(info["unstable"])
-        counts["non-finite trajectory"] += not finite_trajectory
-        counts["bad"] += not ok
-        env.reset()
-    return counts
+def probe(env, action, label: str) -> tuple[bool, dict, bool]:
+    """Step ``env`` with ``action``: whether every output is finite, ``info``, whether the
+    episode ended. An exception counts as not finite (and ends the episode); it is printed."""
+    try:
+        obs, ret, terminated, truncated, info = env.step(action)
+    except Exception as error:  # noqa: BLE001 - a fuzzer counts every failure
+        print(f"{label} raised {error!r}", file=sys.stderr)
+        return False, {"unstable": False}, True
+    return all_finite(ret, obs, info), info, terminated or truncated
 
 
-def fuzz_step(env_id: str, steps: int, seed: int) -> dict[str, int]:
-    """Counts over ``steps`` steps of ``env_id`` with actions up to ±float max (clipped)."""
+def fuzz(env_id: str, n: int, seed: int) -> dict[str, int]:
+    """Counts over ``n`` extreme-weight episodes (episodic id) or extreme-action steps (step id).
+
+    Keys: ``episodes``, ``unstable``, ``bad``, and ``non-finite trajectory`` (episodic ids: the
+    desired trajectory or PD feedforward was not finite) or ``steps`` (step-based ids).
+    """
     env = gymnasium.make(env_id).unwrapped
+    episodic = env_id in et_envs.EPISODIC_IDS
     rng = np.random.default_rng(seed)
-    counts = dict.fromkeys(["steps", "episodes", "unstable", "bad"], 0)
+    extra = "non-finite trajectory" if episodic else "steps"
+    counts = dict.fromkeys(["episodes", "unstable", extra, "bad"], 0)
     env.reset(seed=seed)
-    for step in range(steps):
-        action = extreme_weights(rng, env.action_space.shape)
-        try:
-            obs, ret, terminated, truncated, info = env.step(action)
-            ok = all_finite(ret, obs, info)
-        except Exception as error:  # noqa: BLE001 - a fuzzer counts every failure
-            print(f"{env_id}: step {step} raised {error!r}", file=sys.stderr)
-            ok, terminated, truncated, info = False, True, False, {"unstable": False}
-        counts["steps"] += 1
+    for k in range(n):
+        lo = 200.0 if episodic and k % 2 == 0 else 0.0
+        action = extreme_weights(rng, env.action_space.shape, lo)
+        ok, info, ended = probe(env, action, f"{env_id}: {'episode' if episodic else 'step'} {k}")
+        if episodic:
+            q0 = info.get("initial_position")
+            finite_trajectory = q0 is None or trajectory_finite(env, action, q0)
+            counts[extra] += not finite_trajectory
+            ok = ok and (finite_trajectory or info["unstable"])
+        else:
+            counts[extra] += 1
         counts["unstable"] += bool(info["unstable"])
         counts["bad"] += not ok
-        if terminated or truncated:
+        if ended:
             counts["episodes"] += 1
             env.reset()
     return counts
@@ -156,10 +152,8 @@ def main(argv: list[str] | None = None) -> int:
         os.chdir(scratch)  # an empty working directory: MuJoCo would put its log here
         try:
             for env_id in args.ids:
-                if env_id in et_envs.EPISODIC_IDS:
-                    counts = fuzz_episodic(env_id, args.episodes, args.seed)
-                else:
-                    counts = fuzz_step(env_id, args.steps, args.seed)
+                n = args.episodes if env_id in et_envs.EPISODIC_IDS else args.steps
+                counts = fuzz(env_id, n, args.seed)
                 rows.append((env_id, counts))
                 print(f"{env_id}: {counts}", flush=True)
             leftovers = sorted(os.listdir(scratch))

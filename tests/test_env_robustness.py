@@ -11,7 +11,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from benchmarks.fuzz_envs import all_finite, fuzz_episodic, fuzz_step
+from benchmarks.fuzz_envs import all_finite, fuzz
 from benchmarks.fuzz_envs import main as fuzz_main
 from et_envs import EPISODIC_IDS, STEP_IDS
 
@@ -39,14 +39,14 @@ def test_largest_float_weights_end_unstable_with_the_penalty(env_id, sign):
 
 @pytest.mark.parametrize("env_id", EPISODIC_IDS)
 def test_fuzz_extreme_weights_always_finite_and_flagged(env_id):
-    counts = fuzz_episodic(env_id, N_FUZZ, seed=0)
+    counts = fuzz(env_id, N_FUZZ, seed=0)
     assert counts["episodes"] == N_FUZZ and counts["bad"] == 0
     assert counts["unstable"] >= counts["non-finite trajectory"]
 
 
 @pytest.mark.parametrize("env_id", STEP_IDS)
 def test_fuzz_huge_actions_on_step_envs(env_id):
-    assert fuzz_step(env_id, 300, seed=0)["bad"] == 0
+    assert fuzz(env_id, 300, seed=0)["bad"] == 0
 
 
 def test_no_mujoco_log_in_the_working_directory(tmp_path, monkeypatch, caplog):
@@ -161,6 +161,6 @@ def test_fuzz_script_reports_counts_and_leaves_the_cwd_clean(tmp_path, capsys):
     ids = ["ET/Reacher5d-dense-v0", REACHER]
     assert fuzz_main(["--episodes", "3", "--steps", "5", "--ids", *ids, "--out", str(out)]) == 0
     report = out.read_text()
-    assert "| ET/Reacher5d-dense-episodic-v0 | 3 |" in report
-    assert "| ET/Reacher5d-dense-v0 | 5 |" in report
+    assert "| ET/Reacher5d-dense-episodic-v0 | 3 | " in report
+    assert "| ET/Reacher5d-dense-v0 | 0 | 0 | 5 | 0 |" in report
     assert "working directory: none" in report and "- command:" in report

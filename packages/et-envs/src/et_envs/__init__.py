@@ -4,6 +4,7 @@ Importing the package registers every id (see ``ENV_IDS``)::
 
     import gymnasium, et_envs
     env = gymnasium.make("ET/Reacher5d-sparse-v0")
+    et_envs.env_record("ET/Reacher5d-sparse-v0").family  # "Reacher5d": no id parsing
 """
 
 from __future__ import annotations
@@ -18,10 +19,12 @@ from et_envs.registration import (  # noqa: E402 - after choosing the GL backend
     ENV_IDS,
     EPISODIC_IDS,
     STEP_IDS,
+    EnvRecord,
+    env_record,
     register_all,
 )
 
 register_all()
 
-__all__ = ["ENV_IDS", "EPISODIC_IDS", "STEP_IDS"]
+__all__ = ["ENV_IDS", "EPISODIC_IDS", "STEP_IDS", "EnvRecord", "env_record"]
 __version__ = "0.1.0"

@@ -13,11 +13,13 @@ episode at once) compute them with one piece of code.
 
 from __future__ import annotations
 
+import dataclasses
+import inspect
 import logging
 from abc import abstractmethod
 from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Any, ClassVar
+from typing import Any, ClassVar, TypeVar
 
 import gymnasium
 import mujoco
@@ -44,6 +46,30 @@ MUJOCO_LOGGER = logging.getLogger("et_envs.mujoco")
 
 def _log_mujoco_warning(message: str) -> None:
     MUJOCO_LOGGER.warning("MuJoCo: %s", message)
+
+
+#: Rendering options every task accepts (``**render_kwargs`` of :class:`TaskEnv`), defaults.
+RENDER_DEFAULTS: dict[str, Any] = {"render_mode": None, "width": 480, "height": 480}
+
+Params = TypeVar("Params")
+
+
+def split_params(
+    params_type: type[Params], kwargs: dict[str, Any]
+) -> tuple[Params, dict[str, Any]]:
+    """Split a task constructor's ``**kwargs`` into its reward parameters and the rest.
+
+    Args:
+        params_type: the task's frozen reward-parameter dataclass.
+        kwargs: keyword arguments not named in the constructor's signature.
+
+    Returns:
+        ``(params_type(**the fields among kwargs), the other kwargs)``; the others are the
+        render options for :class:`TaskEnv` (which refuses anything else).
+    """
+    names = {field.name for field in dataclasses.fields(params_type)}
+    params = params_type(**{key: value for key, value in kwargs.items() if key in names})
+    return params, {key: value for key, value in kwargs.items() if key not in names}
 
 
 @contextmanager
@@ -78,6 +104,10 @@ class TaskEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         context_space: Box of the task context (see each task's docs).
         controlled_qpos, controlled_qvel: slices of ``qpos`` / ``qvel`` of the actuated joints.
         state_dim: length of the recorded state vector ``e_t``.
+        reward_params: the task's frozen reward-parameter dataclass (set by the subclass).
+
+    Render options (``**render_kwargs``, the same for every task): ``render_mode`` (``None``
+    or ``"rgb_array"``), ``width`` and ``height`` of the image in pixels (480 each).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 50}
@@ -96,15 +126,26 @@ class TaskEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         controlled_qvel: slice,
         state_dim: int,
         unstable_penalty: float,
-        render_mode: str | None,
-        width: int,
-        height: int,
+        **render_kwargs: Any,
     ) -> None:
+        unknown = sorted(set(render_kwargs) - set(RENDER_DEFAULTS))
+        if unknown:
+            raise TypeError(
+                f"{self.name}: unknown keyword arguments {unknown}; allowed: "
+                f"{', '.join(self._accepted_kwargs())}"
+            )
+        options = {**RENDER_DEFAULTS, **render_kwargs}
+        render_mode, width, height = options["render_mode"], options["width"], options["height"]
         if render_mode not in (None, "rgb_array"):
             raise ValueError(
                 f"{self.name}: render_mode must be None or 'rgb_array', got {render_mode!r}"
             )
-        for key, value in (("frame_skip", frame_skip), ("episode_length", episode_length)):
+        for key, value in (
+            ("frame_skip", frame_skip),
+            ("episode_length", episode_length),
+            ("width", width),
+            ("height", height),
+        ):
             if not isinstance(value, (int, np.integer)) or value < 1:
                 raise ValueError(f"{self.name}: {key} must be a positive integer, got {value!r}")
         self.model = model
@@ -136,6 +177,17 @@ class TaskEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         self._last_obs: np.ndarray | None = None
         self._renderer: mujoco.Renderer | None = None
         self._camera: mujoco.MjvCamera | None = None
+
+    def _accepted_kwargs(self) -> list[str]:
+        """Every keyword argument the task's constructor accepts (for error messages)."""
+        named = [
+            name
+            for name, parameter in inspect.signature(type(self).__init__).parameters.items()
+            if name != "self" and parameter.kind is not inspect.Parameter.VAR_KEYWORD
+        ]
+        params = getattr(self, "reward_params", None)
+        fields = [field.name for field in dataclasses.fields(params)] if params else []
+        return named + fields + list(RENDER_DEFAULTS)
 
     # ------------------------------------------------------------------ task-specific pieces
 
@@ -286,6 +338,9 @@ class TaskEnv(gymnasium.Env[np.ndarray, np.ndarray]):
             gymnasium.logger.warn(f"{self.name}: render() called with render_mode=None")
             return None
         if self._renderer is None:
+            offscreen = self.model.vis.global_
+            offscreen.offwidth = max(offscreen.offwidth, self.width)
+            offscreen.offheight = max(offscreen.offheight, self.height)
             self._renderer = mujoco.Renderer(self.model, height=self.height, width=self.width)
             self._camera = mujoco.MjvCamera()
             mujoco.mjv_defaultFreeCamera(self.model, self._camera)

@@ -1,23 +1,31 @@
-"""The id table of the suite and its registration with Gymnasium."""
+"""The id table of the suite, its lookup, and its registration with Gymnasium.
+
+Every id is described by an :class:`EnvRecord` (family, variant, step-based or episodic, the
+paired id of the other kind); use :func:`env_record` instead of parsing id strings::
+
+    record = env_record("ET/Reacher5d-sparse-episodic-v0")
+    record.family, record.variant, record.episodic   # "Reacher5d", "sparse", True
+    record.step_id                                   # "ET/Reacher5d-sparse-v0"
+"""
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any
+
 import gymnasium
 
-#: step-based id -> (entry point, constructor kwargs)
-STEP_ENVS: dict[str, tuple[str, dict]] = {
-    "ET/Reacher5d-dense-v0": ("et_envs.tasks.reacher5d:Reacher5dEnv", {"reward": "dense"}),
-    "ET/Reacher5d-sparse-v0": ("et_envs.tasks.reacher5d:Reacher5dEnv", {"reward": "sparse"}),
-    "ET/BoxPush-dense-v0": ("et_envs.tasks.box_push:BoxPushEnv", {"reward": "dense"}),
-    "ET/BoxPush-sparse-v0": ("et_envs.tasks.box_push:BoxPushEnv", {"reward": "sparse"}),
-    "ET/HopperJump-markov-v0": ("et_envs.tasks.hopper_jump:HopperJumpEnv", {"reward": "markov"}),
-    "ET/HopperJump-nonmarkov-v0": (
-        "et_envs.tasks.hopper_jump:HopperJumpEnv",
-        {"reward": "nonmarkov"},
-    ),
+EPISODIC_ENTRY_POINT = "et_envs.episodic:EpisodicEnv"
+
+#: family -> (step env entry point, reward variants in id order)
+FAMILIES: dict[str, tuple[str, tuple[str, ...]]] = {
+    "Reacher5d": ("et_envs.tasks.reacher5d:Reacher5dEnv", ("dense", "sparse")),
+    "BoxPush": ("et_envs.tasks.box_push:BoxPushEnv", ("dense", "sparse")),
+    "HopperJump": ("et_envs.tasks.hopper_jump:HopperJumpEnv", ("markov", "nonmarkov")),
 }
 
-#: Per-task ProMP and PD-controller defaults of the episodic variants (TASKS.md).
+#: Per-family ProMP and PD-controller defaults of the episodic variants (TASKS.md).
 _MOVEMENT = {
     "Reacher5d": {"bandwidth_factor": 3.0, "kp": 1.0, "kd": 0.1},
     "HopperJump": {"bandwidth_factor": 3.0, "kp": 1.0, "kd": 0.1},
@@ -28,26 +36,86 @@ _MOVEMENT = {
     },
 }
 
-#: episodic id -> constructor kwargs of et_envs.episodic.EpisodicEnv
-EPISODIC_ENVS: dict[str, dict] = {
-    step_id.replace("-v0", "-episodic-v0"): {
-        "task": entry_point,
-        **kwargs,
-        **_MOVEMENT[step_id.split("/")[1].split("-")[0]],
-    }
-    for step_id, (entry_point, kwargs) in STEP_ENVS.items()
-}
 
-STEP_IDS: tuple[str, ...] = tuple(STEP_ENVS)
-EPISODIC_IDS: tuple[str, ...] = tuple(EPISODIC_ENVS)
+@dataclass(frozen=True)
+class EnvRecord:
+    """One registered id of the suite.
+
+    Attributes:
+        id: the Gymnasium id, e.g. ``"ET/BoxPush-dense-episodic-v0"``.
+        family: the task, ``"Reacher5d"``, ``"BoxPush"`` or ``"HopperJump"``.
+        variant: the reward variant: ``"dense"`` / ``"sparse"`` or ``"markov"`` / ``"nonmarkov"``.
+        episodic: whether the id is the episodic (ProMP) env rather than the step-based one.
+        step_id, episodic_id: the step-based and the episodic id of this family and variant.
+        entry_point: what Gymnasium constructs (``"module:Class"``).
+        kwargs: the constructor kwargs registered with the id (read-only).
+    """
+
+    id: str
+    family: str
+    variant: str
+    episodic: bool
+    step_id: str
+    episodic_id: str
+    entry_point: str
+    kwargs: MappingProxyType[str, Any] = field(repr=False)
+
+
+def _records() -> dict[str, EnvRecord]:
+    records = {}
+    for episodic in (False, True):
+        for family, (step_entry_point, variants) in FAMILIES.items():
+            for variant in variants:
+                step_id = f"ET/{family}-{variant}-v0"
+                episodic_id = f"ET/{family}-{variant}-episodic-v0"
+                if episodic:
+                    entry_point = EPISODIC_ENTRY_POINT
+                    kwargs = {"task": step_entry_point, "reward": variant, **_MOVEMENT[family]}
+                else:
+                    entry_point, kwargs = step_entry_point, {"reward": variant}
+                env_id = episodic_id if episodic else step_id
+                records[env_id] = EnvRecord(
+                    id=env_id,
+                    family=family,
+                    variant=variant,
+                    episodic=episodic,
+                    step_id=step_id,
+                    episodic_id=episodic_id,
+                    entry_point=entry_point,
+                    kwargs=MappingProxyType(kwargs),
+                )
+    return records
+
+
+#: id -> its record, step-based ids first, in the order of :data:`ENV_IDS`.
+RECORDS: MappingProxyType[str, EnvRecord] = MappingProxyType(_records())
+
+STEP_IDS: tuple[str, ...] = tuple(i for i, record in RECORDS.items() if not record.episodic)
+EPISODIC_IDS: tuple[str, ...] = tuple(i for i, record in RECORDS.items() if record.episodic)
 ENV_IDS: tuple[str, ...] = STEP_IDS + EPISODIC_IDS
+
+#: step-based id -> (entry point, constructor kwargs)
+STEP_ENVS: dict[str, tuple[str, dict]] = {
+    i: (RECORDS[i].entry_point, dict(RECORDS[i].kwargs)) for i in STEP_IDS
+}
+#: episodic id -> constructor kwargs of et_envs.episodic.EpisodicEnv
+EPISODIC_ENVS: dict[str, dict] = {i: dict(RECORDS[i].kwargs) for i in EPISODIC_IDS}
+
+
+def env_record(env_id: str) -> EnvRecord:
+    """The record of a suite id; ``ValueError`` naming the known ids for anything else."""
+    try:
+        return RECORDS[env_id]
+    except (KeyError, TypeError):
+        raise ValueError(
+            f"unknown et_envs id {env_id!r}; known ids: {', '.join(ENV_IDS)}"
+        ) from None
 
 
 def register_all() -> None:
     """Register every id of the suite (idempotent)."""
-    for env_id, (entry_point, kwargs) in STEP_ENVS.items():
+    for env_id, record in RECORDS.items():
         if env_id not in gymnasium.registry:
-            gymnasium.register(id=env_id, entry_point=entry_point, kwargs=kwargs)
-    for env_id, kwargs in EPISODIC_ENVS.items():
-        if env_id not in gymnasium.registry:
-            gymnasium.register(id=env_id, entry_point="et_envs.episodic:EpisodicEnv", kwargs=kwargs)
+            gymnasium.register(
+                id=env_id, entry_point=record.entry_point, kwargs=dict(record.kwargs)
+            )

@@ -28,14 +28,16 @@ episode terminates at ``T``, an unsuccessful one is truncated there.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 from gymnasium import spaces
 
-from et_envs.base import TaskEnv
+from et_envs.base import TaskEnv, split_params
 from et_envs.kinematics import solve_ik
 from et_envs.scenes.box_push import BOX_REST_Z, N_JOINTS, Q_MAX, Q_MIN, U_MAX, build_box_push
+from et_envs.validation import checked_real
 
 Q, QD, BOX_POS, BOX_QUAT, ROD_TIP, ROD_QUAT = (
     slice(0, 7),
@@ -62,7 +64,7 @@ def _frozen(values) -> np.ndarray:
     return array
 
 
-_Q_MIN, _Q_MAX, _QD_MAX, _ROD_DOWN = map(_frozen, (Q_MIN, Q_MAX, QD_MAX, ROD_DOWN_QUAT))
+_ROD_DOWN = _frozen(ROD_DOWN_QUAT)
 
 
 def _norm(x: np.ndarray) -> np.ndarray:
@@ -83,6 +85,56 @@ def rotation_distance(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     return 2.0 * np.arccos(np.minimum(np.abs(p @ q), 1.0))
 
 
+@dataclass(frozen=True, eq=False)
+class BoxPushRewardParams:
+    """Constants of the BoxPush rewards (TASKS.md §2); each is also a constructor kwarg.
+
+    Attributes:
+        action_scale: ``A = action_scale·a`` (N·m per action unit); also the env's torque scale.
+        q_min, q_max, qd_max: joint limits of the joint penalty ``J``, shape ``(7,)`` (rad,
+            rad/s); stored as read-only float64 arrays.
+        rod_box_weight, rod_box_clip: ``B = -rod_box_weight·clip(|box - rod_tip|, *clip)``.
+        tilt_threshold: rod tilt (rad) above which ``K`` applies.
+        position_weight, rotation_weight, dense_energy_weight: the dense terms; the rotation
+            weights multiply ``rd / π``.
+        sparse_energy_weight, final_position_weight, final_rotation_weight,
+            final_velocity_weight: the sparse terms (the ``final_*`` at ``t = T`` only).
+    """
+
+    action_scale: float = 10.0
+    q_min: Any = Q_MIN
+    q_max: Any = Q_MAX
+    qd_max: Any = QD_MAX
+    rod_box_weight: float = 2.0
+    rod_box_clip: tuple[float, float] = (0.05, 100.0)
+    tilt_threshold: float = np.pi / 4
+    position_weight: float = 3.5
+    rotation_weight: float = 1.0
+    dense_energy_weight: float = 5e-4
+    sparse_energy_weight: float = 0.02
+    final_position_weight: float = 350.0
+    final_rotation_weight: float = 100.0
+    final_velocity_weight: float = 50.0
+
+    def __post_init__(self) -> None:
+        owner = "BoxPushRewardParams"
+        for name, value in vars(self).items():
+            if name in ("q_min", "q_max", "qd_max"):
+                limits = _frozen(value)
+                if limits.shape != (N_JOINTS,) or not np.isfinite(limits).all():
+                    raise ValueError(
+                        f"{owner}: {name} must be {N_JOINTS} finite numbers, got {value!r}"
+                    )
+                object.__setattr__(self, name, limits)
+            elif name == "rod_box_clip":
+                low, high = (checked_real(owner, name, bound) for bound in value)
+                if not low <= high:
+                    raise ValueError(f"{owner}: rod_box_clip needs low <= high, got {value!r}")
+                object.__setattr__(self, name, (low, high))
+            else:
+                object.__setattr__(self, name, checked_real(owner, name, value))
+
+
 def box_push_reward_terms(
     states: np.ndarray,
     actions: np.ndarray,
@@ -90,20 +142,7 @@ def box_push_reward_terms(
     is_last: np.ndarray,
     reward: str,
     *,
-    action_scale: float = 10.0,
-    q_min: np.ndarray = _Q_MIN,
-    q_max: np.ndarray = _Q_MAX,
-    qd_max: np.ndarray = _QD_MAX,
-    rod_box_weight: float = 2.0,
-    rod_box_clip: tuple[float, float] = (0.05, 100.0),
-    tilt_threshold: float = np.pi / 4,
-    position_weight: float = 3.5,
-    rotation_weight: float = 1.0,
-    dense_energy_weight: float = 5e-4,
-    sparse_energy_weight: float = 0.02,
-    final_position_weight: float = 350.0,
-    final_rotation_weight: float = 100.0,
-    final_velocity_weight: float = 50.0,
+    params: BoxPushRewardParams = BoxPushRewardParams(),
 ) -> dict[str, np.ndarray]:
     """Reward of each step from the state after its action; pure and vectorised over steps.
 
@@ -113,8 +152,7 @@ def box_push_reward_terms(
         goal: the context, goal position (3, m) and quaternion (4), shape ``(7,)``.
         is_last: shape ``(n,)`` bool, ``True`` for ``t = T``.
         reward: ``"dense"`` or ``"sparse"``.
-        the rest: the task's constants (TASKS.md §2), joint limits as arrays of shape ``(7,)``;
-            ``rotation_weight`` and ``final_rotation_weight`` multiply ``rd / π``.
+        params: the reward constants.
 
     Returns:
         each of shape ``(n,)``: ``reward``; its components ``joint_penalty`` (``J``),
@@ -125,33 +163,33 @@ def box_push_reward_terms(
     q, qd, box_pos = states[:, Q], states[:, QD], states[:, BOX_POS]
     # J = -(|Σ(q - q_max)⁺| + |Σ(q_min - q)⁺|) - |Σ(|qd| - qd_max)⁺|: the sums are >= 0, and
     # (q - q_max)⁺ + (q_min - q)⁺ = max(q - q_max, q_min - q, 0) as q_min <= q_max
-    violation = np.maximum(np.maximum(q - q_max, q_min - q), 0.0)
-    violation += np.maximum(np.abs(qd) - qd_max, 0.0)
+    violation = np.maximum(np.maximum(q - params.q_max, params.q_min - q), 0.0)
+    violation += np.maximum(np.abs(qd) - params.qd_max, 0.0)
     joint_penalty = -violation.sum(axis=-1)
     rod_box = _norm(box_pos - states[:, ROD_TIP])
-    rod_box_penalty = -rod_box_weight * np.minimum(
-        np.maximum(rod_box, rod_box_clip[0]), rod_box_clip[1]
+    rod_box_penalty = -params.rod_box_weight * np.minimum(
+        np.maximum(rod_box, params.rod_box_clip[0]), params.rod_box_clip[1]
     )
     rod_tilt = rotation_distance(states[:, ROD_QUAT], _ROD_DOWN)
-    tilt_penalty = np.where(rod_tilt > tilt_threshold, rod_tilt * (-1.0 / np.pi), 0.0)
+    tilt_penalty = np.where(rod_tilt > params.tilt_threshold, rod_tilt * (-1.0 / np.pi), 0.0)
     distance = _norm(box_pos - goal[:3])
     rotation = rotation_distance(states[:, BOX_QUAT], goal[3:])
-    energy = np.einsum("ij,ij->i", actions, actions) * action_scale**2
+    energy = np.einsum("ij,ij->i", actions, actions) * params.action_scale**2
     shaping = joint_penalty + rod_box_penalty + tilt_penalty
     if reward == "dense":
         total = (
             shaping
-            - position_weight * distance
-            - (rotation_weight / np.pi) * rotation
-            - dense_energy_weight * energy
+            - params.position_weight * distance
+            - (params.rotation_weight / np.pi) * rotation
+            - params.dense_energy_weight * energy
         )
     elif reward == "sparse":
-        total = shaping - sparse_energy_weight * energy
+        total = shaping - params.sparse_energy_weight * energy
         if is_last.any():
             final = (
-                final_position_weight * distance
-                + (final_rotation_weight / np.pi) * rotation
-                + final_velocity_weight * _norm(qd)
+                params.final_position_weight * distance
+                + (params.final_rotation_weight / np.pi) * rotation
+                + params.final_velocity_weight * _norm(qd)
             )
             total = total - np.where(is_last, final, 0.0)
     else:
@@ -236,6 +274,9 @@ class BoxPushEnv(TaskEnv):
     Reset: the box rests at ``box_start`` (yaw 0) and the arm, at rest, is in the configuration
     found once per instance by inverse kinematics that puts the tool point ``tool_height``
     above the box with the rod pointing straight down (rod tip inside the tray).
+
+    ``**kwargs``: the fields of :class:`BoxPushRewardParams` (``action_scale`` included) and the
+    render options of :class:`TaskEnv`.
     """
 
     camera_config: ClassVar[dict[str, Any]] = {
@@ -252,7 +293,6 @@ class BoxPushEnv(TaskEnv):
         *,
         frame_skip: int = 10,
         episode_length: int = 100,
-        action_scale: float = 10.0,
         u_max=U_MAX,
         joint_damping=(1.0,) * N_JOINTS,
         joint_armature=(0.0,) * N_JOINTS,
@@ -261,25 +301,10 @@ class BoxPushEnv(TaskEnv):
         goal_x_range: tuple[float, float] = (0.3, 0.6),
         goal_y_range: tuple[float, float] = (-0.45, 0.45),
         min_goal_distance: float = 0.3,
-        q_min=Q_MIN,
-        q_max=Q_MAX,
-        qd_max=QD_MAX,
-        rod_box_weight: float = 2.0,
-        rod_box_clip: tuple[float, float] = (0.05, 100.0),
-        tilt_threshold: float = np.pi / 4,
-        position_weight: float = 3.5,
-        rotation_weight: float = 1.0,
-        dense_energy_weight: float = 5e-4,
-        sparse_energy_weight: float = 0.02,
-        final_position_weight: float = 350.0,
-        final_rotation_weight: float = 100.0,
-        final_velocity_weight: float = 50.0,
         success_distance: float = 0.05,
         success_rotation: float = 0.5,
         unstable_penalty: float = -50.0,
-        render_mode: str | None = None,
-        width: int = 480,
-        height: int = 480,
+        **kwargs: Any,
     ) -> None:
         if reward not in REWARD_VARIANTS:
             raise ValueError(f"BoxPush: reward must be one of {REWARD_VARIANTS}, got {reward!r}")
@@ -291,30 +316,13 @@ class BoxPushEnv(TaskEnv):
         self.min_goal_distance = float(min_goal_distance)
         self.success_distance = float(success_distance)
         self.success_rotation = float(success_rotation)
-        self._reward_params: dict[str, Any] = {
-            "action_scale": float(action_scale),
-            "q_min": np.array(q_min, dtype=np.float64),
-            "q_max": np.array(q_max, dtype=np.float64),
-            "qd_max": np.array(qd_max, dtype=np.float64),
-            "rod_box_weight": float(rod_box_weight),
-            "rod_box_clip": tuple(map(float, rod_box_clip)),
-            "tilt_threshold": float(tilt_threshold),
-            "position_weight": float(position_weight),
-            "rotation_weight": float(rotation_weight),
-            "dense_energy_weight": float(dense_energy_weight),
-            "sparse_energy_weight": float(sparse_energy_weight),
-            "final_position_weight": float(final_position_weight),
-            "final_rotation_weight": float(final_rotation_weight),
-            "final_velocity_weight": float(final_velocity_weight),
-        }
+        self.reward_params, render_kwargs = split_params(BoxPushRewardParams, kwargs)
         model = build_box_push(damping=joint_damping, armature=joint_armature, u_max=u_max)
-        model.vis.global_.offwidth = max(model.vis.global_.offwidth, int(width))
-        model.vis.global_.offheight = max(model.vis.global_.offheight, int(height))
         self._rod_tip = model.site("rod_tip").id
         self._hand = model.body("hand").id
         self._ctrl_buffer = np.zeros(N_JOINTS)
         self._u_max = np.array(u_max, dtype=np.float64)
-        self._action_scale = float(action_scale)
+        self._action_scale = self.reward_params.action_scale
         self._box_qpos = np.concatenate([self.box_start, [BOX_REST_Z, 1.0, 0.0, 0.0, 0.0]])
         tool_target = np.array([*self.box_start, BOX_REST_Z + tool_height])
         ik = solve_ik(
@@ -346,9 +354,7 @@ class BoxPushEnv(TaskEnv):
             controlled_qvel=slice(0, N_JOINTS),
             state_dim=STATE_DIM,
             unstable_penalty=unstable_penalty,
-            render_mode=render_mode,
-            width=width,
-            height=height,
+            **render_kwargs,
         )
 
     @property
@@ -409,7 +415,7 @@ class BoxPushEnv(TaskEnv):
             self._context,
             steps == self.episode_length,
             self.reward,
-            **self._reward_params,
+            params=self.reward_params,
         )
         before = actions[:first].ravel()
         energy_before = self._action_scale**2 * before.dot(before)

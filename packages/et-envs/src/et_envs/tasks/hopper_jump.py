@@ -36,13 +36,15 @@ Rewards:
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 from gymnasium import spaces
 
-from et_envs.base import TaskEnv
+from et_envs.base import TaskEnv, split_params
 from et_envs.scenes.hopper_jump import build_hopper_jump
+from et_envs.validation import checked_real
 
 QPOS, QVEL, FOOT, HEIGHT, CONTACT = slice(0, 6), slice(6, 12), slice(12, 15), 15, 16
 STATE_DIM = 17
@@ -79,6 +81,38 @@ def touchdown_index(contact: np.ndarray) -> int | None:
     return index
 
 
+@dataclass(frozen=True)
+class HopperJumpRewardParams:
+    """Constants of the HopperJump rewards (TASKS.md §3); each is also a constructor kwarg.
+
+    ``height_weight`` and ``healthy_weight`` differ between the variants: ``None`` takes the
+    variant's value from :data:`VARIANT_WEIGHTS` (see :meth:`variant_weights`).
+    """
+
+    goal_dist_weight: float = 3.0
+    height_weight: float | None = None
+    healthy_weight: float | None = None
+    contact_weight: float = 2.0
+    missing_contact_dist: float = 5.0
+    ctrl_cost_weight: float = 1e-3
+    healthy_z: float = 0.5
+    healthy_state_bound: float = 100.0
+
+    def __post_init__(self) -> None:
+        for name, value in vars(self).items():
+            if value is not None:
+                object.__setattr__(self, name, checked_real("HopperJumpRewardParams", name, value))
+
+    def variant_weights(self, reward: str) -> tuple[float, float]:
+        """``(height_weight, healthy_weight)`` of variant ``reward`` (defaults resolved)."""
+        if reward not in REWARD_VARIANTS:
+            raise ValueError(f"HopperJump: reward must be one of {REWARD_VARIANTS}, got {reward!r}")
+        defaults = VARIANT_WEIGHTS[reward]
+        height = defaults["height_weight"] if self.height_weight is None else self.height_weight
+        healthy = defaults["healthy_weight"] if self.healthy_weight is None else self.healthy_weight
+        return height, healthy
+
+
 def hopper_jump_reward_terms(
     states: np.ndarray,
     actions: np.ndarray,
@@ -87,14 +121,7 @@ def hopper_jump_reward_terms(
     reward: str,
     first: int = 0,
     *,
-    goal_dist_weight: float = 3.0,
-    height_weight: float | None = None,
-    healthy_weight: float | None = None,
-    contact_weight: float = 2.0,
-    missing_contact_dist: float = 5.0,
-    ctrl_cost_weight: float = 1e-3,
-    healthy_z: float = 0.5,
-    healthy_state_bound: float = 100.0,
+    params: HopperJumpRewardParams = HopperJumpRewardParams(),
 ) -> dict[str, np.ndarray]:
     """Rewards of steps ``first+1 .. t`` from the episode so far; pure and vectorised over steps.
 
@@ -105,8 +132,7 @@ def hopper_jump_reward_terms(
         is_last: shape ``(t - first,)`` bool, ``True`` for ``t = T``.
         reward: ``"markov"`` or ``"nonmarkov"``.
         first: number of leading steps whose terms are not wanted (``0 <= first < t``).
-        height_weight, healthy_weight: ``None`` takes the variant's default
-            (:data:`VARIANT_WEIGHTS`).
+        params: the reward constants.
 
     Returns:
         ``reward``, ``height`` (m), ``max_height`` (m), ``goal_dist`` (m), ``contact_dist``
@@ -114,12 +140,7 @@ def hopper_jump_reward_terms(
         each of shape
         ``(t - first,)``.
     """
-    if reward not in REWARD_VARIANTS:
-        raise ValueError(f"HopperJump: reward must be one of {REWARD_VARIANTS}, got {reward!r}")
-    defaults = VARIANT_WEIGHTS[reward]
-    height_weight = defaults["height_weight"] if height_weight is None else height_weight
-    healthy_weight = defaults["healthy_weight"] if healthy_weight is None else healthy_weight
-
+    height_weight, healthy_weight = params.variant_weights(reward)
     new = states[first + 1 :]
     height = new[:, HEIGHT]
     max_height = np.maximum.accumulate(states[1:, HEIGHT])[first:]
@@ -130,14 +151,14 @@ def hopper_jump_reward_terms(
     if touchdown is not None:
         offset = states[touchdown, FOOT] - goal
         contact_dist[max(touchdown - first - 1, 0) :] = np.sqrt(offset @ offset)
-    healthy = (new[:, 1] > healthy_z) & (
-        np.maximum.reduce(np.abs(new[:, 2:12]), axis=-1) < healthy_state_bound
+    healthy = (new[:, 1] > params.healthy_z) & (
+        np.maximum.reduce(np.abs(new[:, 2:12]), axis=-1) < params.healthy_state_bound
     )
     taken = actions[first:]
-    ctrl_cost = ctrl_cost_weight * np.add.reduce(taken * taken, axis=-1)
+    ctrl_cost = params.ctrl_cost_weight * np.add.reduce(taken * taken, axis=-1)
     if reward == "markov":
         total = (
-            -goal_dist_weight * goal_dist
+            -params.goal_dist_weight * goal_dist
             + height_weight * height
             + healthy_weight * healthy
             - ctrl_cost
@@ -145,11 +166,11 @@ def hopper_jump_reward_terms(
     else:
         total = -ctrl_cost
         if is_last.any():  # the final terms are only needed at t = T
-            contact_term = np.where(contact_dist < 0.0, missing_contact_dist, contact_dist)
+            contact_term = np.where(contact_dist < 0.0, params.missing_contact_dist, contact_dist)
             final = (
-                -goal_dist_weight * goal_dist
+                -params.goal_dist_weight * goal_dist
                 + height_weight * max_height
-                - contact_weight * contact_term
+                - params.contact_weight * contact_term
                 + healthy_weight * healthy
             )
             total += np.where(is_last, final, 0.0)
@@ -173,7 +194,8 @@ class HopperJumpEnv(TaskEnv):
     ``rootz`` slide joint's position is the torso's world height, so the torso starts at
     ``init_height`` m and the hopper drops. Never terminates; truncates at
     ``T = episode_length``. ``info["contact_dist"]`` is ``UNSET_CONTACT_DIST`` (−1) until the
-    jump's touchdown.
+    jump's touchdown. ``**kwargs``: the fields of :class:`HopperJumpRewardParams` and the
+    render options of :class:`TaskEnv`.
     """
 
     camera_config: ClassVar[dict[str, Any]] = {
@@ -195,37 +217,14 @@ class HopperJumpEnv(TaskEnv):
         foot_range: tuple[float, float] = (0.0, 0.785),
         goal_x_range: tuple[float, float] = (0.3, 1.35),
         qvel_clip: float = 10.0,
-        goal_dist_weight: float = 3.0,
-        height_weight: float | None = None,
-        healthy_weight: float | None = None,
-        contact_weight: float = 2.0,
-        missing_contact_dist: float = 5.0,
-        ctrl_cost_weight: float = 1e-3,
-        healthy_z: float = 0.5,
-        healthy_state_bound: float = 100.0,
         unstable_penalty: float = -100.0,
-        render_mode: str | None = None,
-        width: int = 480,
-        height: int = 480,
+        **kwargs: Any,
     ) -> None:
-        if reward not in REWARD_VARIANTS:
-            raise ValueError(f"HopperJump: reward must be one of {REWARD_VARIANTS}, got {reward!r}")
+        self.reward_params, render_kwargs = split_params(HopperJumpRewardParams, kwargs)
+        self.reward_params.variant_weights(reward)  # validates the variant
         self.reward = reward
-        self.init_height = float(init_height)
-        self.qvel_clip = float(qvel_clip)
-        overrides = {"height_weight": height_weight, "healthy_weight": healthy_weight}
-        weights = {
-            "goal_dist_weight": goal_dist_weight,
-            "contact_weight": contact_weight,
-            "missing_contact_dist": missing_contact_dist,
-            "ctrl_cost_weight": ctrl_cost_weight,
-            "healthy_z": healthy_z,
-            "healthy_state_bound": healthy_state_bound,
-            **VARIANT_WEIGHTS[reward],
-            **{key: value for key, value in overrides.items() if value is not None},
-        }
-        #: Keyword arguments of :func:`hopper_jump_reward_terms` (variant defaults resolved).
-        self.reward_weights = {key: float(value) for key, value in weights.items()}
+        self.init_height = checked_real("HopperJump", "init_height", init_height)
+        self.qvel_clip = checked_real("HopperJump", "qvel_clip", qvel_clip)
         model = build_hopper_jump()
         self._torso = model.body("torso").id
         self._foot_site = model.site("foot_site").id
@@ -243,9 +242,7 @@ class HopperJumpEnv(TaskEnv):
             controlled_qvel=slice(3, 6),
             state_dim=STATE_DIM,
             unstable_penalty=unstable_penalty,
-            render_mode=render_mode,
-            width=width,
-            height=height,
+            **render_kwargs,
         )
         self._is_last = np.arange(1, self.episode_length + 1) == self.episode_length
 
@@ -293,5 +290,5 @@ class HopperJumpEnv(TaskEnv):
             self._is_last[first : len(actions)],
             self.reward,
             first,
-            **self.reward_weights,
+            params=self.reward_params,
         )

@@ -12,17 +12,36 @@ step ``t`` reads ``e_{t-1}``:
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 from gymnasium import spaces
 
-from et_envs.base import TaskEnv
+from et_envs.base import TaskEnv, split_params
 from et_envs.scenes.reacher5d import N_LINKS, build_reacher5d
+from et_envs.validation import checked_real
 
 Q, QD, TIP = slice(0, 5), slice(5, 10), slice(10, 12)
 STATE_DIM = 12
 REWARD_VARIANTS = ("dense", "sparse")
+
+
+@dataclass(frozen=True)
+class Reacher5dRewardParams:
+    """Constants of the Reacher5d rewards (TASKS.md §1); each is also a constructor kwarg.
+
+    Attributes:
+        final_distance_weight: sparse, at ``t = T``: weight of ``|tip - goal|`` (per m).
+        final_velocity_weight: sparse, at ``t = T``: weight of ``sum(qd**2)`` (per (rad/s)²).
+    """
+
+    final_distance_weight: float = 200.0
+    final_velocity_weight: float = 10.0
+
+    def __post_init__(self) -> None:
+        for name, value in vars(self).items():
+            object.__setattr__(self, name, checked_real("Reacher5dRewardParams", name, value))
 
 
 def reacher5d_reward_terms(
@@ -31,8 +50,8 @@ def reacher5d_reward_terms(
     goal: np.ndarray,
     is_last: np.ndarray,
     reward: str,
-    final_distance_weight: float = 200.0,
-    final_velocity_weight: float = 10.0,
+    *,
+    params: Reacher5dRewardParams = Reacher5dRewardParams(),
 ) -> dict[str, np.ndarray]:
     """Reward of each step from the state before its action; pure and vectorised over steps.
 
@@ -42,6 +61,7 @@ def reacher5d_reward_terms(
         goal: goal xy, shape ``(2,)`` (m).
         is_last: shape ``(n,)`` bool, ``True`` for ``t = T``.
         reward: ``"dense"`` or ``"sparse"``.
+        params: the reward constants.
 
     Returns:
         ``reward``, ``distance`` (m), ``action_cost`` (``sum a**2``), ``velocity_cost``
@@ -55,7 +75,9 @@ def reacher5d_reward_terms(
     if reward == "dense":
         total = -distance - action_cost
     elif reward == "sparse":
-        final = final_distance_weight * distance + final_velocity_weight * velocity_cost
+        final = (
+            params.final_distance_weight * distance + params.final_velocity_weight * velocity_cost
+        )
         total = -action_cost - np.where(is_last, final, 0.0)
     else:
         raise ValueError(f"Reacher5d: reward must be one of {REWARD_VARIANTS}, got {reward!r}")
@@ -72,7 +94,8 @@ class Reacher5dEnv(TaskEnv):
 
     Observation: ``cos q`` (5), ``sin q`` (5), goal xy (2), ``qd`` (5), fingertip − goal (3)
     [, ``t / T``]. Context: goal xy (2), with ``y >= 0`` and ``|goal| < goal_radius``.
-    Never terminates; truncates at ``T = episode_length``.
+    Never terminates; truncates at ``T = episode_length``. ``**kwargs``: the fields of
+    :class:`Reacher5dRewardParams` and the render options of :class:`TaskEnv`.
     """
 
     camera_config: ClassVar[dict[str, Any]] = {
@@ -89,19 +112,16 @@ class Reacher5dEnv(TaskEnv):
         frame_skip: int = 2,
         episode_length: int = 200,
         goal_radius: float = 0.5,
-        final_distance_weight: float = 200.0,
-        final_velocity_weight: float = 10.0,
         unstable_penalty: float = -200.0,
-        render_mode: str | None = None,
-        width: int = 480,
-        height: int = 480,
+        **kwargs: Any,
     ) -> None:
         if reward not in REWARD_VARIANTS:
             raise ValueError(f"Reacher5d: reward must be one of {REWARD_VARIANTS}, got {reward!r}")
         self.reward = reward
-        self.goal_radius = float(goal_radius)
-        self.final_distance_weight = float(final_distance_weight)
-        self.final_velocity_weight = float(final_velocity_weight)
+        self.goal_radius = checked_real("Reacher5d", "goal_radius", goal_radius)
+        if self.goal_radius <= 0:
+            raise ValueError(f"Reacher5d: goal_radius must be > 0 (m), got {goal_radius!r}")
+        self.reward_params, render_kwargs = split_params(Reacher5dRewardParams, kwargs)
         model = build_reacher5d()
         self._fingertip = model.body("fingertip").id
         self._target = model.body("target").id
@@ -116,9 +136,7 @@ class Reacher5dEnv(TaskEnv):
             controlled_qvel=slice(0, N_LINKS),
             state_dim=STATE_DIM,
             unstable_penalty=unstable_penalty,
-            render_mode=render_mode,
-            width=width,
-            height=height,
+            **render_kwargs,
         )
 
     def _sample_context(self) -> np.ndarray:
@@ -163,6 +181,5 @@ class Reacher5dEnv(TaskEnv):
             self._context,
             steps == self.episode_length,
             self.reward,
-            self.final_distance_weight,
-            self.final_velocity_weight,
+            params=self.reward_params,
         )
