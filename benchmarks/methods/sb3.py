@@ -6,25 +6,35 @@ the run's overrides (keyword arguments of the SB3 algorithm, or ``normalize``). 
 trains and is evaluated on the episodic id, where one SB3 timestep is one episode and counts
 ``T`` env steps. SAC's replay buffer is capped at the run's budget (it never holds more).
 
-Checkpoint: ``model.zip`` (``model.save``), ``vecnormalize.pkl`` (observation / reward
-statistics) and, for SAC, ``replay_buffer.pkl``. A resumed run continues the SB3 model, its
-optimiser and buffer from there; unlike ``bb-trpl`` it is not bit-identical to an
-uninterrupted run (SB3 does not checkpoint its random generators or a rollout in progress).
+Checkpoint: ``sb3.pt``, one :func:`et_agent.checkpoint.save_checkpoint` file (checksummed,
+read with ``weights_only``: a planted or corrupted file is refused, nothing in it can run)
+holding what :func:`algorithm_state` lists: the state dicts SB3 itself saves (policy,
+optimisers, SAC's entropy-coefficient optimiser) and its tensors (``log_ent_coef``), SB3's
+counters, the VecNormalize statistics, SAC's replay buffer and the random generators. SB3's
+own ``save`` / ``load`` (zip of pickles) are not used. A resumed run continues the model,
+optimisers, statistics and buffer from there, and the same checkpoint always resumes the same
+way; it is not bit-identical to an uninterrupted run because a rollout in progress is not
+saved (the env restarts with a fresh episode seeded from the run's seed and step count).
 """
 
 from __future__ import annotations
 
 import functools
 import inspect
+import json
 import math
 from pathlib import Path
 from typing import Any
 
 import gymnasium
+import numpy as np
 import tomllib
+import torch
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.save_util import recursive_getattr
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 from torch import nn
 
@@ -32,7 +42,12 @@ from benchmarks.evaluation import Evaluator
 from benchmarks.recorder import Recorder
 from benchmarks.spec import Method, RunSpec, checked_overrides
 from benchmarks.tasks import Task, get_task
+from et_agent.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 
+STATE_FILE = "sb3.pt"
+#: SB3's scalar counters that a resumed run continues from
+COUNTERS = ("num_timesteps", "_n_updates", "_episode_num", "_current_progress_remaining")
+_REPLAY_ARRAYS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
 CONFIG_PATH = Path(__file__).resolve().parents[1] / "configs" / "sb3.toml"
 ALGORITHMS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC, "bb-ppo": PPO}
 ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh}
@@ -122,6 +137,103 @@ def _normalize_options(values: dict[str, Any]) -> dict[str, Any] | None:
     return {"gamma": values.get("gamma", 0.99), **options}
 
 
+def _array(tensor: torch.Tensor) -> np.ndarray:
+    return tensor.numpy().copy()
+
+
+def _running_stats(rms) -> dict[str, Any]:
+    return {
+        "mean": torch.tensor(np.asarray(rms.mean)),
+        "var": torch.tensor(np.asarray(rms.var)),
+        "count": float(rms.count),
+    }
+
+
+def _set_running_stats(rms, state: dict[str, Any]) -> None:
+    rms.mean, rms.var, rms.count = _array(state["mean"]), _array(state["var"]), state["count"]
+
+
+def algorithm_state(model: BaseAlgorithm, venv) -> dict[str, Any]:
+    """Everything a resumed run restores, as tensors, numbers and strings (no objects).
+
+    Keys: ``state_dicts`` (SB3's ``_get_torch_save_params`` state dicts: policy and
+    optimisers), ``tensors`` (its saved tensors, e.g. SAC's ``log_ent_coef``), ``counters``
+    (:data:`COUNTERS`), ``rng`` (torch, NumPy's global and the action space's generators),
+    ``vecnormalize`` (observation / return running statistics, when normalising) and
+    ``replay_buffer`` (off-policy algorithms: its arrays, ``pos`` and ``full``).
+    """
+    state_dicts, tensors = model._get_torch_save_params()
+    numpy_state = np.random.get_state()  # noqa: NPY002 (SB3 samples its buffer from it)
+    state: dict[str, Any] = {
+        "state_dicts": {name: recursive_getattr(model, name).state_dict() for name in state_dicts},
+        "tensors": {name: recursive_getattr(model, name).detach().clone() for name in tensors},
+        "counters": {name: getattr(model, name) for name in COUNTERS},
+        "rng": {
+            "torch": torch.get_rng_state(),
+            "numpy": [
+                numpy_state[0],
+                torch.from_numpy(numpy_state[1].astype(np.int64)),
+                *numpy_state[2:],
+            ],
+            "action_space": json.dumps(model.action_space.np_random.bit_generator.state),
+        },
+    }
+    if isinstance(venv, VecNormalize):
+        state["vecnormalize"] = {
+            "obs_rms": _running_stats(venv.obs_rms),
+            "ret_rms": _running_stats(venv.ret_rms),
+        }
+    if isinstance(model, OffPolicyAlgorithm):
+        buffer = model.replay_buffer
+        state["replay_buffer"] = {
+            "pos": buffer.pos,
+            "full": buffer.full,
+            **{
+                name: torch.from_numpy(getattr(buffer, name).copy())
+                for name in _REPLAY_ARRAYS
+                if getattr(buffer, name, None) is not None
+            },
+        }
+    return state
+
+
+def load_algorithm_state(model: BaseAlgorithm, venv, state: dict[str, Any], path: Path) -> None:
+    """Restore :func:`algorithm_state` into a freshly built ``model`` / ``venv`` of the same
+    configuration; ``path`` (the file it came from) names it in errors."""
+    try:
+        for name, value in state["state_dicts"].items():
+            recursive_getattr(model, name).load_state_dict(value)
+        for name, value in state["tensors"].items():
+            recursive_getattr(model, name).data.copy_(value)
+        for name in COUNTERS:
+            setattr(model, name, state["counters"][name])
+        rng = state["rng"]
+        torch.set_rng_state(rng["torch"])
+        kind, keys, *rest = rng["numpy"]
+        np.random.set_state((kind, keys.numpy().astype(np.uint32), *rest))  # noqa: NPY002
+        model.action_space.np_random.bit_generator.state = json.loads(rng["action_space"])
+        if isinstance(venv, VecNormalize):
+            _set_running_stats(venv.obs_rms, state["vecnormalize"]["obs_rms"])
+            _set_running_stats(venv.ret_rms, state["vecnormalize"]["ret_rms"])
+        if isinstance(model, OffPolicyAlgorithm):
+            buffer, saved = model.replay_buffer, state["replay_buffer"]
+            for name in _REPLAY_ARRAYS:
+                if name in saved:
+                    target = getattr(buffer, name)
+                    if tuple(saved[name].shape) != target.shape:
+                        raise ValueError(
+                            f"replay buffer {name} has shape {tuple(saved[name].shape)}, "
+                            f"this run's has {target.shape}"
+                        )
+                    target[...] = _array(saved[name])
+            buffer.pos, buffer.full = int(saved["pos"]), bool(saved["full"])
+    except (KeyError, TypeError, ValueError, RuntimeError) as error:
+        raise CheckpointError(
+            f"{path} does not hold this run's SB3 state ({type(error).__name__}: {error}); "
+            "delete the checkpoint folder to restart the run"
+        ) from error
+
+
 class _Recording(BaseCallback):
     """Hands SB3's timestep count (in env steps) to the recorder; stops at the budget."""
 
@@ -137,30 +249,36 @@ class _Recording(BaseCallback):
         return not self.recorder.finished
 
 
+def build(method: str, spec: RunSpec) -> tuple[BaseAlgorithm, DummyVecEnv | VecNormalize]:
+    """A fresh SB3 model of ``method`` for ``spec`` and its (normalised) training env."""
+    resolved = _resolver(method)(spec)
+    values = resolved["hyperparameters"]
+    venv = DummyVecEnv([lambda: gymnasium.make(resolved["train_env_id"])])
+    normalize = _normalize_options(values)
+    if normalize is not None:
+        venv = VecNormalize(venv, **normalize)
+    model = ALGORITHMS[method](
+        env=venv, seed=spec.seed, device="cpu", verbose=0, **_sb3_kwargs(values)
+    )
+    return model, venv
+
+
 def _runner(method: str):
     def run(spec: RunSpec, run_dir: Path) -> None:
         task = get_task(spec.task)
         resolved = _resolver(method)(spec)
-        values = resolved["hyperparameters"]
-        algorithm = ALGORITHMS[method]
         k = resolved["env_steps_per_timestep"]
         budget = math.ceil(spec.env_steps / k)
         recorder = Recorder(spec, run_dir)
         checkpoint = recorder.restore()
-        venv = DummyVecEnv([lambda: gymnasium.make(resolved["train_env_id"])])
-        normalize = _normalize_options(values)
-        if checkpoint is None:
-            if normalize is not None:
-                venv = VecNormalize(venv, **normalize)
-            model = algorithm(
-                env=venv, seed=spec.seed, device="cpu", verbose=0, **_sb3_kwargs(values)
+        model, venv = build(method, spec)
+        if checkpoint is not None:
+            path = checkpoint / STATE_FILE
+            load_algorithm_state(model, venv, load_checkpoint(path), path)
+            # the rollout in progress was not saved: a fresh episode, seeded from the run
+            venv.seed(
+                int(np.random.SeedSequence([spec.seed, model.num_timesteps]).generate_state(1)[0])
             )
-        else:
-            if normalize is not None:
-                venv = VecNormalize.load(str(checkpoint / "vecnormalize.pkl"), venv)
-            model = algorithm.load(checkpoint / "model.zip", env=venv, device="cpu")
-            if isinstance(model, SAC):
-                model.load_replay_buffer(checkpoint / "replay_buffer.pkl")
         evaluator = Evaluator(task, spec.eval_episodes)
 
         def act(observations):
@@ -172,11 +290,7 @@ def _runner(method: str):
             return evaluator.episodic(act) if _episodic(method) else evaluator.step_based(act)
 
         def save(directory: Path) -> None:
-            model.save(directory / "model.zip")
-            if isinstance(venv, VecNormalize):
-                venv.save(str(directory / "vecnormalize.pkl"))
-            if isinstance(model, SAC):
-                model.save_replay_buffer(directory / "replay_buffer.pkl")
+            save_checkpoint(directory / STATE_FILE, algorithm_state(model, venv))
 
         try:
             recorder.begin(evaluate)
