@@ -12,7 +12,11 @@ count line (done / running / failed / interrupted / pending).
   is reported as failed with its exit code. With more than one worker each run uses one torch
   thread unless ``threads`` says otherwise (two sweeps sharing a machine: ``threads=1`` each).
   As with any ``forkserver`` / ``spawn`` pool, a script calling :func:`run_sweep`
-  must do so under ``if __name__ == "__main__":``.
+  must do so under ``if __name__ == "__main__":``. A worker dies with the sweep: it is killed
+  when its parent dies (``PR_SET_PDEATHSIG`` on Linux) and, on every platform, when the pipe
+  the sweep holds open for it reaches end-of-file, so a ``kill -9`` of the sweep leaves no
+  worker writing on; the run's lock (:mod:`benchmarks.runner`) keeps a rerun from racing one
+  that has not died yet.
 - ``ray``: one Ray task (1 CPU) per run, on the cluster at ``ray_address`` or on a local
   Ray instance started here with ``workers`` CPUs. Every node must import the same packages
   (same environment) and see the results directory at the same path (shared filesystem).
@@ -20,9 +24,13 @@ count line (done / running / failed / interrupted / pending).
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import multiprocessing
 import os
 import signal
+import sys
+import threading
 import time
 from collections.abc import Callable
 from multiprocessing.connection import wait
@@ -152,7 +160,29 @@ def _context() -> multiprocessing.context.BaseContext:
     return multiprocessing.get_context("spawn")
 
 
-def _child(spec, root, commit, threads, time_limit, pipe) -> None:
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent(alive) -> None:
+    """Kill this worker when the sweep dies: the kernel's parent-death signal (Linux), and a
+    thread that waits for end-of-file on ``alive``, the read end of a pipe whose only write
+    end the sweep holds (it is closed when the sweep dies, however it dies)."""
+    if sys.platform.startswith("linux"):
+        libc = ctypes.CDLL(ctypes.util.find_library("c"), use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+
+    def watch() -> None:
+        try:
+            alive.recv_bytes()
+        except (EOFError, OSError):
+            pass
+        os.kill(os.getpid(), signal.SIGKILL)
+
+    threading.Thread(target=watch, name="parent-watchdog", daemon=True).start()
+
+
+def _child(spec, root, commit, threads, time_limit, pipe, alive) -> None:
+    _die_with_parent(alive)
     # a sweep started as a background job inherits SIGINT ignored; the worker must still stop
     signal.signal(signal.SIGINT, signal.default_int_handler)
     pipe.send(execute(spec, Path(root), commit=commit, threads=threads, time_limit=time_limit))
@@ -176,30 +206,33 @@ def _received(reader) -> RunOutcome | None:
 def _run_local(specs, root, workers, commit, time_limit, threads, progress: SweepProgress) -> None:
     context = _context()
     queue = list(specs)
-    running: dict = {}  # sentinel -> (process, reader, spec, start)
+    running: dict = {}  # sentinel -> (process, reader, alive, spec, start)
     try:
         while queue or running:
             while queue and len(running) < workers:
                 spec = queue.pop(0)
                 reader, writer = context.Pipe(duplex=False)
+                watched, alive = context.Pipe(duplex=False)
                 process = context.Process(
                     target=_child,
                     name=spec.name,
-                    args=(spec, str(root), commit, threads, time_limit, writer),
+                    args=(spec, str(root), commit, threads, time_limit, writer, watched),
                 )
                 process.start()
                 writer.close()
-                running[process.sentinel] = (process, reader, spec, time.monotonic())
+                watched.close()
+                running[process.sentinel] = (process, reader, alive, spec, time.monotonic())
                 progress.running += 1
                 progress.line()
             ready = wait(list(running), timeout=HEARTBEAT_S)
             if not ready:
                 progress.line()
             for sentinel in ready:
-                process, reader, spec, start = running.pop(sentinel)
+                process, reader, alive, spec, start = running.pop(sentinel)
                 outcome = _received(reader)
                 process.join()
                 reader.close()
+                alive.close()
                 if outcome is None:
                     outcome = _crashed(
                         spec, f"worker process exited with code {process.exitcode}", start
@@ -207,7 +240,7 @@ def _run_local(specs, root, workers, commit, time_limit, threads, progress: Swee
                 progress.running -= 1
                 progress.finished(outcome)
     except KeyboardInterrupt:
-        for process, _, spec, start in running.values():
+        for process, _, _, spec, start in running.values():
             process.join(timeout=2)  # a Ctrl-C in the terminal reached the workers too
             if process.is_alive():  # SIGTERM or SIGINT to this process only: pass it on
                 os.kill(process.pid, signal.SIGINT)

@@ -13,6 +13,10 @@
 - ``error.txt``: the traceback of the last failed attempt (removed when the run finishes).
 - ``done``: written atomically when the run has finished (JSON: time, env steps, wall
   seconds); a run with a ``done`` marker is never run again.
+- ``.lock``: an OS file lock (``flock``) held by the process running an attempt, with its
+  pid; the kernel releases it when that process dies, however it dies. A second attempt on
+  the same run while one is under way fails with "run <dir> is in use by pid N" and touches
+  nothing (on platforms without ``fcntl`` runs are not locked).
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ from __future__ import annotations
 import contextlib
 import datetime
 import json
+import os
 import time
 import traceback
 from dataclasses import dataclass
@@ -36,8 +41,39 @@ from benchmarks.tasks import get_task
 from et_agent.checkpoint import write_text_atomic
 
 DONE, CONFIG, VERSIONS, ERROR, LOG = "done", "config.json", "versions.json", "error.txt", "log.txt"
+LOCK = ".lock"
 #: outcome statuses: finished now, finished before, raised, stopped at a checkpoint
 STATUSES = ("done", "skipped", "failed", "interrupted")
+
+
+class RunInUse(RuntimeError):
+    """Another process holds the run directory's lock."""
+
+
+@contextlib.contextmanager
+def locked(run_dir: Path):
+    """Hold ``run_dir``'s lock (module docstring) for the ``with`` block.
+
+    Raises:
+        RunInUse: another live process holds it.
+    """
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: no OS file locks to rely on
+        yield
+        return
+    fd = os.open(run_dir / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+            raise RunInUse(f"run {run_dir} is in use by pid {holder}") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
 
 
 @dataclass(frozen=True)
@@ -89,6 +125,17 @@ def execute(
         return RunOutcome(spec, "skipped")
     run_dir.mkdir(parents=True, exist_ok=True)
     start = time.monotonic()
+    try:
+        with locked(run_dir):
+            return _attempt(spec, run_dir, start, commit, threads, time_limit)
+    except RunInUse as error:
+        return RunOutcome(spec, "failed", str(error), time.monotonic() - start)
+
+
+def _attempt(spec, run_dir, start, commit, threads, time_limit) -> RunOutcome:
+    """One attempt of :func:`execute`, under the run's lock."""
+    if (run_dir / DONE).exists():  # finished by the previous holder of the lock
+        return RunOutcome(spec, "skipped")
     try:
         with (
             (run_dir / LOG).open("a") as log,
