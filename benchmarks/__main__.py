@@ -162,10 +162,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"report: {path}")
         return 0
     from benchmarks.executors import run_sweep
+    from benchmarks.spec import check_time_limit
 
     try:
         sweep, results = _sweep_from_args(args, parser)
         specs = sweep.specs()
+        check_time_limit(args.time_limit)
     except ValueError as error:
         parser.error(str(error))
     previous = signal.signal(signal.SIGTERM, _interrupt)  # a scheduler's stop = Ctrl-C

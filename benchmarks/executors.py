@@ -38,7 +38,7 @@ from pathlib import Path
 
 from benchmarks import provenance
 from benchmarks.runner import DONE, RunOutcome, execute
-from benchmarks.spec import RunSpec
+from benchmarks.spec import RunSpec, check_count, check_time_limit
 
 EXECUTORS = ("local", "ray")
 #: seconds between count lines while nothing finishes
@@ -110,10 +110,10 @@ def run_sweep(
     if ray_address is not None and executor != "ray":
         raise ValueError("ray_address needs executor='ray'")
     workers = len(os.sched_getaffinity(0)) if workers is None else workers
-    if workers < 1:
-        raise ValueError(f"workers must be >= 1, got {workers}")
-    if threads is not None and threads < 1:
-        raise ValueError(f"threads must be >= 1, got {threads}")
+    check_count("run_sweep", "workers", workers)
+    if threads is not None:
+        check_count("run_sweep", "threads", threads)
+    time_limit = check_time_limit(time_limit)
     if threads is None and (executor == "ray" or workers > 1):
         threads = 1
     root = Path(root).resolve()

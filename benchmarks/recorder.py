@@ -1,13 +1,13 @@
 """What every method does at an evaluation point: the per-run shell around its training loop.
 
-A method's ``run`` builds a :class:`Recorder`, restores the latest checkpoint if there is one
-(:meth:`Recorder.restore`), calls :meth:`Recorder.begin` (evaluation at 0 env steps) and then
-:meth:`Recorder.reached` whenever its env-step count grows. The recorder evaluates when the
-count crosses a multiple of ``spec.eval_every`` or reaches the budget, appends the row to
-``progress.csv``, saves the checkpoint, and stops the run with :class:`RunInterrupted` once
-the attempt's time limit (:func:`set_time_limit`) has passed. Evaluation rows and checkpoints
-are therefore aligned: on resume, rows after the checkpoint (written before a crash) are
-dropped and redone.
+A method's ``run(run)`` builds ``Recorder(run)`` (:class:`benchmarks.spec.Run`), restores the
+latest checkpoint if there is one (:meth:`Recorder.restore`), calls :meth:`Recorder.begin`
+(evaluation at 0 env steps) and then :meth:`Recorder.reached` whenever its env-step count
+grows. The recorder evaluates when the count crosses a multiple of ``spec.eval_every`` or
+reaches the budget, appends the row to ``progress.csv``, saves the checkpoint, and stops the
+run with :class:`RunInterrupted` once the attempt's time limit (``run.time_limit``) has
+passed. Evaluation rows and checkpoints are therefore aligned: on resume, rows after the
+checkpoint (written before a crash) are dropped and redone.
 
 Files in the run directory:
 
@@ -23,34 +23,23 @@ from __future__ import annotations
 import csv
 import io
 import json
-import math
 import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 from benchmarks.evaluation import COLUMNS
-from benchmarks.spec import RunSpec
-from benchmarks.tasks import Task, get_task
+from benchmarks.spec import Run
+from benchmarks.tasks import Task
 from et_agent.checkpoint import write_text_atomic
 
 PROGRESS = "progress.csv"
 CHECKPOINT = "checkpoint"
 _META = "recorder.json"
 
-_time_limit: float | None = None
-
 
 class RunInterrupted(Exception):
     """The run stopped at a checkpoint because the attempt's time limit had passed."""
-
-
-def set_time_limit(seconds: float | None) -> None:
-    """Stop runs of this process at their first checkpoint after ``seconds`` (None: never)."""
-    global _time_limit
-    if seconds is not None and not (math.isfinite(seconds) and seconds >= 0):
-        raise ValueError(f"time limit must be a non-negative number of seconds, got {seconds!r}")
-    _time_limit = seconds
 
 
 def progress_columns(task: Task) -> tuple[str, ...]:
@@ -138,15 +127,14 @@ class Checkpoints:
 class Recorder:
     """Evaluation schedule, progress log, checkpoints and time limit of one run (module doc)."""
 
-    def __init__(self, spec: RunSpec, run_dir: Path) -> None:
-        self.spec = spec
-        self.task = get_task(spec.task)
-        self.progress = ProgressLog(run_dir / PROGRESS, progress_columns(self.task))
-        self.checkpoints = Checkpoints(run_dir)
+    def __init__(self, run: Run) -> None:
+        self.spec = run.spec
+        self.progress = ProgressLog(run.directory / PROGRESS, progress_columns(run.task))
+        self.checkpoints = Checkpoints(run.directory)
         self.env_steps = 0
         self._wall_offset = 0.0
         self._start = time.monotonic()
-        self._deadline = None if _time_limit is None else self._start + _time_limit
+        self._deadline = None if run.time_limit is None else self._start + run.time_limit
 
     @property
     def wall_s(self) -> float:

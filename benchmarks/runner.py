@@ -35,8 +35,7 @@ import torch
 from benchmarks import provenance
 from benchmarks.methods import get_method
 from benchmarks.recorder import PROGRESS, ProgressLog, RunInterrupted, progress_columns
-from benchmarks.recorder import set_time_limit as _set_time_limit
-from benchmarks.spec import RunSpec
+from benchmarks.spec import Run, RunSpec
 from benchmarks.tasks import get_task
 from et_agent.checkpoint import write_text_atomic
 
@@ -87,18 +86,30 @@ class RunOutcome:
     seconds: float = 0.0
 
 
-def resolved_config(spec: RunSpec) -> dict:
-    """What ``config.json`` holds for ``spec`` (JSON-normalised)."""
-    task = get_task(spec.task)
+def resolve_run(spec: RunSpec, root: Path, time_limit: float | None = None) -> Run:
+    """``spec`` resolved once: its task, method, run directory under ``root`` and the
+    attempt's ``time_limit`` (``ValueError`` for an unknown name or a bad limit)."""
+    return Run(
+        spec=spec,
+        task=get_task(spec.task),
+        method=get_method(spec.method),
+        directory=spec.run_dir(root),
+        time_limit=time_limit,
+    )
+
+
+def resolved_config(run: Run) -> dict:
+    """What ``config.json`` holds for ``run`` (JSON-normalised)."""
+    task = run.task
     config = {
-        "spec": spec.to_json(),
+        "spec": run.spec.to_json(),
         "task": {
             "episodic_id": task.episodic_id,
             "step_id": task.step_id,
             "step_train_id": task.step_train_id,
             "episode_length": task.episode_length,
         },
-        "method": get_method(spec.method).resolve(spec),
+        "method": run.method.resolve(run.spec),
     }
     return json.loads(json.dumps(config))
 
@@ -120,20 +131,21 @@ def execute(
         threads: ``torch.set_num_threads`` for the run (None: torch's default, all cores).
         time_limit: stop at the first checkpoint after this many seconds (None: never).
     """
-    run_dir = spec.run_dir(root)
-    if (run_dir / DONE).exists():
+    run = resolve_run(spec, root, time_limit)
+    if (run.directory / DONE).exists():
         return RunOutcome(spec, "skipped")
-    run_dir.mkdir(parents=True, exist_ok=True)
+    run.directory.mkdir(parents=True, exist_ok=True)
     start = time.monotonic()
     try:
-        with locked(run_dir):
-            return _attempt(spec, run_dir, start, commit, threads, time_limit)
+        with locked(run.directory):
+            return _attempt(run, start, commit, threads)
     except RunInUse as error:
         return RunOutcome(spec, "failed", str(error), time.monotonic() - start)
 
 
-def _attempt(spec, run_dir, start, commit, threads, time_limit) -> RunOutcome:
+def _attempt(run: Run, start: float, commit: str, threads: int | None) -> RunOutcome:
     """One attempt of :func:`execute`, under the run's lock."""
+    spec, run_dir = run.spec, run.directory
     if (run_dir / DONE).exists():  # finished by the previous holder of the lock
         return RunOutcome(spec, "skipped")
     try:
@@ -145,11 +157,10 @@ def _attempt(spec, run_dir, start, commit, threads, time_limit) -> RunOutcome:
             print(f"--- attempt started {_now()}", flush=True)
             if threads is not None:
                 torch.set_num_threads(threads)
-            _set_time_limit(time_limit)
-            _write_config(run_dir, resolved_config(spec))
+            _write_config(run_dir, resolved_config(run))
             _record_attempt(run_dir, commit)
-            get_method(spec.method).run(spec, run_dir)
-            final = _final_row(spec, run_dir)
+            run.method.run(run)
+            final = _final_row(run)
     except (RunInterrupted, KeyboardInterrupt) as error:
         message = str(error) or type(error).__name__
         return RunOutcome(spec, "interrupted", message, time.monotonic() - start)
@@ -196,8 +207,10 @@ def _record_attempt(run_dir: Path, commit: str) -> None:
     write_text_atomic(path, json.dumps(record, indent=2) + "\n")
 
 
-def _final_row(spec: RunSpec, run_dir: Path) -> dict[str, float]:
-    rows = ProgressLog(run_dir / PROGRESS, progress_columns(get_task(spec.task))).rows
+def _final_row(run: Run) -> dict[str, float]:
+    rows = ProgressLog(run.directory / PROGRESS, progress_columns(run.task)).rows
     if not rows:
-        raise RuntimeError(f"{spec.name}: method {spec.method!r} finished without an evaluation")
+        raise RuntimeError(
+            f"{run.spec.name}: method {run.spec.method!r} finished without an evaluation"
+        )
     return rows[-1]

@@ -1,21 +1,52 @@
 """The unit of a sweep: one method on one task with one seed and one budget, and the interface
 every method implements.
 
-``Method.run(spec, run_dir)`` trains ``spec.method`` on ``spec.task`` for ``spec.env_steps``
-step-env transitions, evaluates through :class:`benchmarks.recorder.Recorder` and checkpoints
-in ``run_dir`` so that calling it again on an interrupted run continues from the checkpoint.
-``Method.resolve(spec)`` returns the method's complete hyperparameters for ``spec`` (what
-``config.json`` records; a resumed run must resolve to the same).
+A :class:`RunSpec` says what a run is (names and numbers, what ``config.json`` records); the
+runner resolves it once per attempt into a :class:`Run`, which holds the task, the method,
+the run directory and the attempt's time limit, and hands that to the method:
+
+``Method.run(run)`` trains ``run.spec.method`` on ``run.task`` for ``run.spec.env_steps``
+step-env transitions, evaluates through ``Recorder(run)``
+(:class:`benchmarks.recorder.Recorder`) and checkpoints in ``run.directory`` so that calling
+it again on an interrupted run continues from the checkpoint. ``Method.resolve(spec)``
+returns the method's complete hyperparameters for ``spec`` (what ``config.json`` records; a
+resumed run must resolve to the same).
+
+Units: every env-step count in the harness (``env_steps``, ``eval_every``, the recorder,
+``progress.csv``) is in step-env transitions; an episodic episode counts ``T`` of them. A
+method converts to its own unit (SB3 timesteps, iterations) inside its adapter only.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from benchmarks.tasks import get_task
+from benchmarks.tasks import Task, get_task
+
+
+def check_count(owner: str, name: str, value: Any, minimum: int = 1) -> int:
+    """``value`` if it is an integer (not a bool) of at least ``minimum``, else a
+    ``ValueError`` naming ``owner.name``."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        kind = "a positive integer" if minimum == 1 else f"an integer >= {minimum}"
+        raise ValueError(f"{owner}: {name} must be {kind}, got {value!r}")
+    return value
+
+
+def check_time_limit(seconds: Any) -> float | None:
+    """``seconds`` as a float if it is a finite number >= 0 (or None: no limit), else a
+    ``ValueError``."""
+    if seconds is None:
+        return None
+    if isinstance(seconds, bool) or not isinstance(seconds, int | float):
+        raise ValueError(f"time limit must be a number of seconds, got {seconds!r}")
+    if not (math.isfinite(seconds) and seconds >= 0):
+        raise ValueError(f"time limit must be a non-negative number of seconds, got {seconds!r}")
+    return float(seconds)
 
 
 @dataclass(frozen=True)
@@ -45,11 +76,8 @@ class RunSpec:
     def __post_init__(self) -> None:
         get_task(self.task)
         for name in ("env_steps", "eval_every", "eval_episodes"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"RunSpec: {name} must be a positive integer, got {value!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"RunSpec: seed must be a non-negative integer, got {self.seed!r}")
+            check_count("RunSpec", name, getattr(self, name))
+        check_count("RunSpec", "seed", self.seed, minimum=0)
         names = [name for name, _ in self.overrides]
         if any(not isinstance(name, str) for name in names) or len(set(names)) != len(names):
             raise ValueError(f"RunSpec: override names must be distinct strings, got {names}")
@@ -84,13 +112,41 @@ class Method:
         summary: one line for listings.
         resolve: ``spec -> dict``, the JSON-serialisable resolved hyperparameters; raises
             ``ValueError`` for unknown or invalid overrides.
-        run: ``(spec, run_dir) -> None``, trains, evaluates and checkpoints (resumable).
+        run: ``(run: Run) -> None``, trains, evaluates and checkpoints (resumable).
     """
 
     name: str
     summary: str
     resolve: Callable[[RunSpec], dict[str, Any]]
-    run: Callable[[RunSpec, Path], None]
+    run: Callable[[Run], None]
+
+
+@dataclass(frozen=True)
+class Run:
+    """One attempt of a run, resolved once from its spec (module docstring).
+
+    Attributes:
+        spec: what the run is.
+        task: the task ``spec.task`` names.
+        method: the method ``spec.method`` names.
+        directory: the run directory (``spec.run_dir(results root)``).
+        time_limit: seconds after which the attempt stops at its next checkpoint (None:
+            never); a finite number >= 0.
+    """
+
+    spec: RunSpec
+    task: Task
+    method: Method
+    directory: Path
+    time_limit: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.task.name != self.spec.task or self.method.name != self.spec.method:
+            raise ValueError(
+                f"Run: task {self.task.name!r} / method {self.method.name!r} do not match the "
+                f"spec's {self.spec.task!r} / {self.spec.method!r}"
+            )
+        object.__setattr__(self, "time_limit", check_time_limit(self.time_limit))
 
 
 def checked_overrides(method: str, overrides: dict[str, Any], allowed) -> dict[str, Any]:

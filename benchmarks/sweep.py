@@ -6,7 +6,7 @@ A sweep file has the same fields as ``python -m benchmarks run``'s options::
     tasks = ["Reacher5d-dense"]         # names of benchmarks.tasks.TASKS
     seeds = [0, 1, 2]
     env_steps = 200_000                 # budget per run, step-env transitions
-    eval_every = 10_000                 # optional; default env_steps // 20
+    eval_every = 10_000                 # optional (a positive integer); default env_steps // 20
     eval_episodes = 10                  # optional
     results = "runs/benchmarks"         # optional results root (relative to the file's directory)
 
@@ -23,7 +23,7 @@ from typing import Any
 import tomllib
 
 from benchmarks.methods import get_method
-from benchmarks.spec import RunSpec
+from benchmarks.spec import RunSpec, check_count
 from benchmarks.tasks import get_task
 
 #: the fields a sweep file may hold
@@ -54,6 +54,12 @@ class Sweep:
     overrides: tuple[tuple[str, tuple[tuple[str, Any], ...]], ...] = ()
 
     def __post_init__(self) -> None:
+        check_count("sweep", "env_steps", self.env_steps)
+        check_count("sweep", "eval_episodes", self.eval_episodes)
+        if self.eval_every is not None:
+            check_count("sweep", "eval_every", self.eval_every)
+        for seed in self.seeds:
+            check_count("sweep", "seeds", seed, minimum=0)
         for name in ("methods", "tasks", "seeds"):
             values = getattr(self, name)
             if not values:
@@ -74,7 +80,9 @@ class Sweep:
     def specs(self) -> list[RunSpec]:
         """One spec per (task, method, seed), in that order; each resolves its config once
         here so that a bad override fails before anything runs."""
-        every = self.eval_every or max(1, self.env_steps // DEFAULT_EVALUATIONS)
+        every = self.eval_every
+        if every is None:
+            every = max(1, self.env_steps // DEFAULT_EVALUATIONS)
         overrides = dict(self.overrides)
         specs = [
             RunSpec(

@@ -11,10 +11,11 @@ import pytest
 
 from benchmarks.__main__ import main
 from benchmarks.evaluation import Evaluator, evaluation_contexts
+from benchmarks.executors import run_sweep
 from benchmarks.methods import METHODS, get_method
-from benchmarks.recorder import Recorder, RunInterrupted, set_time_limit
+from benchmarks.recorder import Recorder, RunInterrupted
 from benchmarks.scores import REFERENCE_RETURNS, score_kind, scores, zero_policy_return
-from benchmarks.spec import RunSpec
+from benchmarks.spec import Run, RunSpec
 from benchmarks.sweep import Sweep, from_toml, parse_assignment
 from benchmarks.tasks import TASKS, get_task
 from et_envs.evaluation import evaluation_contexts as suite_contexts
@@ -133,6 +134,10 @@ def test_evaluation_rejects_wrong_policy_shapes():
 # ------------------------------------------------------------------ recorder
 
 
+def attempt(spec: RunSpec, directory: Path, time_limit: float | None = None) -> Run:
+    return Run(spec, get_task(spec.task), get_method(spec.method), directory, time_limit)
+
+
 def fake_summary(value: float) -> dict[str, float]:
     return {
         "eval_return": value,
@@ -144,7 +149,7 @@ def fake_summary(value: float) -> dict[str, float]:
 
 def test_recorder_schedule_checkpoints_and_resume(tmp_path):
     run = spec(env_steps=1000, eval_every=400)
-    recorder = Recorder(run, tmp_path)
+    recorder = Recorder(attempt(run, tmp_path))
     assert recorder.restore() is None
     recorder.begin(lambda: fake_summary(0.0))
 
@@ -160,7 +165,7 @@ def test_recorder_schedule_checkpoints_and_resume(tmp_path):
     # a crash after a row was logged but before its checkpoint: the row is dropped on resume
     meta = tmp_path / "checkpoint" / "recorder.json"
     meta.write_text(json.dumps({**json.loads(meta.read_text()), "env_steps": 900}))
-    resumed = Recorder(run, tmp_path)
+    resumed = Recorder(attempt(run, tmp_path))
     assert resumed.restore() == tmp_path / "checkpoint"
     assert resumed.env_steps == 900
     assert [r["env_steps"] for r in resumed.progress.rows] == [0, 600, 900]
@@ -169,33 +174,38 @@ def test_recorder_schedule_checkpoints_and_resume(tmp_path):
 
 
 def test_an_interrupted_checkpoint_swap_is_recovered(tmp_path):
-    recorder = Recorder(spec(), tmp_path)
+    recorder = Recorder(attempt(spec(), tmp_path))
     recorder.begin(lambda: fake_summary(0.0))
     recorder.reached(400, lambda: fake_summary(1.0), lambda d: None)
     (tmp_path / "checkpoint").rename(tmp_path / ".checkpoint.old")  # killed mid-swap
-    resumed = Recorder(spec(), tmp_path)
+    resumed = Recorder(attempt(spec(), tmp_path))
     assert resumed.restore() == tmp_path / "checkpoint"
     assert resumed.env_steps == 400
 
 
 def test_the_time_limit_stops_at_a_checkpoint(tmp_path):
-    set_time_limit(0.0)
-    try:
-        recorder = Recorder(spec(), tmp_path)
-        recorder.begin(lambda: fake_summary(0.0))
-        recorder.reached(100, lambda: fake_summary(0.0), lambda d: None)  # not due: no stop
-        with pytest.raises(RunInterrupted, match="stopped at the checkpoint of 400 env steps"):
-            recorder.reached(400, lambda: fake_summary(1.0), lambda d: None)
-        assert (tmp_path / "checkpoint" / "recorder.json").exists()
-        recorder.reached(1000, lambda: fake_summary(2.0), lambda d: None)  # finished: no stop
-    finally:
-        set_time_limit(None)
+    recorder = Recorder(attempt(spec(), tmp_path, time_limit=0.0))
+    recorder.begin(lambda: fake_summary(0.0))
+    recorder.reached(100, lambda: fake_summary(0.0), lambda d: None)  # not due: no stop
+    with pytest.raises(RunInterrupted, match="stopped at the checkpoint of 400 env steps"):
+        recorder.reached(400, lambda: fake_summary(1.0), lambda d: None)
+    assert (tmp_path / "checkpoint" / "recorder.json").exists()
+    recorder.reached(1000, lambda: fake_summary(2.0), lambda d: None)  # finished: no stop
+
+
+@pytest.mark.parametrize("limit", [-1.0, float("nan"), float("inf"), "10", True])
+def test_a_bad_time_limit_is_refused_where_it_enters(tmp_path, limit):
+    with pytest.raises(ValueError, match="time limit must be"):
+        attempt(spec(), tmp_path, time_limit=limit)
+    with pytest.raises(ValueError, match="time limit must be"):
+        run_sweep([spec()], tmp_path, time_limit=limit, echo=lambda s: None)
+    assert not any(tmp_path.iterdir())
 
 
 def test_a_progress_file_of_another_layout_is_refused(tmp_path):
     (tmp_path / "progress.csv").write_text("env_steps,eval_return\n0,1\n")
     with pytest.raises(ValueError, match="delete it to restart the run"):
-        Recorder(spec(), tmp_path)
+        Recorder(attempt(spec(), tmp_path))
 
 
 # ------------------------------------------------------------------ sweeps and CLI
@@ -256,6 +266,34 @@ def test_the_cli_refuses_mixed_or_missing_sweep_fields(capsys):
             ["run", "--methods", "bb-trpl", "--tasks", "nope", "--seeds", "0", "--env-steps", "10"]
         )
     assert "valid tasks" in capsys.readouterr().err
+
+
+RUN = ["run", "--methods", "bb-ppo", "--tasks", REACHER, "--seeds", "0", "--env-steps", "1000"]
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--eval-every", "0"], "eval_every must be a positive integer, got 0"),
+        (["--eval-episodes", "0"], "eval_episodes must be a positive integer, got 0"),
+        (["--time-limit", "-1"], "time limit must be a non-negative number of seconds"),
+        (["--set", "bb-ppo.learning_rate=abc"], "bb-ppo: learning_rate must be float, got 'abc'"),
+        (["--set", "bb-ppo.n_steps=2.5"], "bb-ppo: n_steps must be int, got 2.5"),
+        (["--set", "bb-ppo.normalize=3"], "bb-ppo: normalize must be bool or dict, got 3"),
+    ],
+)
+def test_the_cli_refuses_bad_values_before_anything_runs(tmp_path, capsys, extra, message):
+    with pytest.raises(SystemExit) as exit_info:
+        main([*RUN, "--results", str(tmp_path / "results"), *extra])
+    assert exit_info.value.code == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "results").exists()
+
+
+def test_the_sb3_config_file_values_fit_their_types():
+    for method in ("ppo", "sac", "bb-ppo"):
+        for task in TASKS:
+            get_method(method).resolve(spec(method=method, task=task))
 
 
 # ------------------------------------------------------------------ scores

@@ -76,7 +76,6 @@ def test_sb3_methods_stop_at_a_checkpoint_and_resume(tmp_path):
 
 
 def test_the_et_adapter_runs_the_trainer(tmp_path):
-    pytest.importorskip("et_agent.train")
     spec = make("et", 2400)
     config = get_method("et").resolve(spec)
     assert (config["seed"], config["env_steps"], config["eval_episodes"]) == (0, 2400, 2)

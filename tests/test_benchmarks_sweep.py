@@ -201,10 +201,12 @@ def test_execute_sets_the_runs_torch_threads(tmp_path, monkeypatch, threads):
     seen = []
 
     class ThreadProbe:
+        name = "bb-trpl"
+
         def resolve(self, spec):
             return {}
 
-        def run(self, spec, run_dir):
+        def run(self, run):
             seen.append(torch.get_num_threads())
             raise RuntimeError("probe stops here")
 
@@ -233,7 +235,7 @@ def test_sweep_threads_default_to_one_per_run_when_runs_share_the_machine(
 
 
 def test_sweep_threads_must_be_positive(tmp_path):
-    with pytest.raises(ValueError, match="threads must be >= 1, got 0"):
+    with pytest.raises(ValueError, match="threads must be a positive integer, got 0"):
         run_sweep([bb_trpl_spec()], tmp_path, threads=0, echo=lambda s: None)
 
 

@@ -18,8 +18,7 @@ import torch
 
 from benchmarks.evaluation import Evaluator
 from benchmarks.recorder import Recorder
-from benchmarks.spec import Method, RunSpec, checked_overrides
-from benchmarks.tasks import get_task
+from benchmarks.spec import Method, Run, RunSpec, checked_overrides
 from et_agent.bb_trpl import BBTRPL, BBTRPLConfig
 
 _TUNABLE = tuple(f.name for f in dataclasses.fields(BBTRPLConfig) if f.name != "seed")
@@ -36,8 +35,8 @@ def resolve(spec: RunSpec) -> dict[str, Any]:
     return dataclasses.asdict(config(spec))
 
 
-def run(spec: RunSpec, run_dir: Path) -> None:
-    task = get_task(spec.task)
+def run(run: Run) -> None:
+    spec, task = run.spec, run.task
     env = gymnasium.make(task.episodic_id)
     evaluator = Evaluator(task, spec.eval_episodes)
     try:
@@ -46,7 +45,7 @@ def run(spec: RunSpec, run_dir: Path) -> None:
             int(np.prod(env.action_space.shape)),
             config(spec),
         )
-        recorder = Recorder(spec, run_dir)
+        recorder = Recorder(run)
         checkpoint = recorder.restore()
         if checkpoint is not None:
             agent.load_state_dict(torch.load(checkpoint / "agent.pt", weights_only=False))

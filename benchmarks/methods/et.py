@@ -20,33 +20,21 @@ import csv
 import dataclasses
 import math
 from pathlib import Path
-from types import ModuleType
 from typing import Any
 
 from benchmarks.recorder import PROGRESS, ProgressLog, progress_columns
-from benchmarks.spec import Method, RunSpec, checked_overrides
+from benchmarks.spec import Method, Run, RunSpec, checked_overrides
 from benchmarks.tasks import get_task
+from et_agent import config as et_config
+from et_agent import train as et_train
 
 OUT_DIR = "et"
 REQUIRED = ("env_steps", "wall_s", "eval_return", "eval_success")
 _SET_BY_HARNESS = ("task", "seed", "env_steps", "eval_episodes")
 
 
-def _et_modules() -> tuple[ModuleType, ModuleType]:
-    try:
-        from et_agent import config as et_config
-        from et_agent import train as et_train
-    except ImportError as error:
-        raise RuntimeError(
-            "method 'et' needs et_agent.config.preset(env_id) and "
-            f"et_agent.train.train(config, out_dir), which are not importable ({error})"
-        ) from error
-    return et_config, et_train
-
-
 def config(spec: RunSpec) -> Any:
     """The trainer's config for ``spec`` (module docstring)."""
-    et_config, _ = _et_modules()
     task = get_task(spec.task)
     preset = et_config.preset(task.episodic_id)
     tunable = [f.name for f in dataclasses.fields(preset) if f.name not in _SET_BY_HARNESS]
@@ -72,8 +60,8 @@ def resolve(spec: RunSpec) -> dict[str, Any]:
     return dataclasses.asdict(config(spec))
 
 
-def run(spec: RunSpec, run_dir: Path) -> None:
-    _, et_train = _et_modules()
+def run(run: Run) -> None:
+    spec, run_dir = run.spec, run.directory
     out_dir = run_dir / OUT_DIR
     summary = et_train.train(config(spec), out_dir, resume=True, progress=False)
     if not summary.get("finished", False):

@@ -23,6 +23,8 @@ import functools
 import inspect
 import json
 import math
+import types
+import typing
 from pathlib import Path
 from typing import Any
 
@@ -40,7 +42,7 @@ from torch import nn
 
 from benchmarks.evaluation import Evaluator
 from benchmarks.recorder import Recorder
-from benchmarks.spec import Method, RunSpec, checked_overrides
+from benchmarks.spec import Method, Run, RunSpec, checked_overrides
 from benchmarks.tasks import Task, get_task
 from et_agent.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 
@@ -73,6 +75,35 @@ def _allowed(method: str) -> set[str]:
     return (set(parameters) - _HARNESS_OWNED) | {"normalize"}
 
 
+#: the annotation types a TOML value can be checked against, and the values that fit each
+_FITS = {
+    bool: lambda v: isinstance(v, bool),
+    int: lambda v: isinstance(v, int) and not isinstance(v, bool),
+    float: lambda v: isinstance(v, int | float) and not isinstance(v, bool),
+    str: lambda v: isinstance(v, str),
+    dict: lambda v: isinstance(v, dict),
+    tuple: lambda v: isinstance(v, list),
+    list: lambda v: isinstance(v, list),
+}
+
+
+def _check_types(where: str, method: str, values: dict[str, Any]) -> None:
+    """A ``ValueError`` naming the field and the types SB3 annotates it with, for the first
+    value that fits none of them (members that cannot come from TOML, such as callables,
+    classes or None, are not checked)."""
+    parameters = inspect.signature(ALGORITHMS[method].__init__).parameters
+    for name, value in values.items():
+        hint = bool | dict if name == "normalize" else parameters[name].annotation
+        union = typing.get_origin(hint) in (typing.Union, types.UnionType)
+        members = [typing.get_origin(m) or m for m in (typing.get_args(hint) if union else [hint])]
+        checkable = [m for m in members if m in _FITS]
+        if checkable and not any(_FITS[m](value) for m in checkable):
+            expected = " or ".join("list" if m is tuple else m.__name__ for m in checkable)
+            raise ValueError(
+                f"{where}: {name} must be {expected}, got {value!r} ({type(value).__name__})"
+            )
+
+
 def _episodic(method: str) -> bool:
     return method == "bb-ppo"
 
@@ -89,9 +120,12 @@ def hyperparameters(method: str, spec: RunSpec) -> dict[str, Any]:
     values: dict[str, Any] = {}
     for name in ("default", task.family):
         section = sections.get(name, {})
-        checked_overrides(f"{CONFIG_PATH} [{method}.{name}]", section, allowed)
+        where = f"{CONFIG_PATH} [{method}.{name}]"
+        _check_types(where, method, checked_overrides(where, section, allowed))
         values.update(section)
-    values.update(checked_overrides(method, dict(spec.overrides), allowed))
+    overrides = checked_overrides(method, dict(spec.overrides), allowed)
+    _check_types(method, method, overrides)
+    values.update(overrides)
     if "buffer_size" in values:
         budget = math.ceil(spec.env_steps / _steps_per_timestep(method, task))
         values["buffer_size"] = min(int(values["buffer_size"]), budget)
@@ -264,12 +298,12 @@ def build(method: str, spec: RunSpec) -> tuple[BaseAlgorithm, DummyVecEnv | VecN
 
 
 def _runner(method: str):
-    def run(spec: RunSpec, run_dir: Path) -> None:
-        task = get_task(spec.task)
+    def run(run: Run) -> None:
+        spec, task = run.spec, run.task
         resolved = _resolver(method)(spec)
         k = resolved["env_steps_per_timestep"]
         budget = math.ceil(spec.env_steps / k)
-        recorder = Recorder(spec, run_dir)
+        recorder = Recorder(run)
         checkpoint = recorder.restore()
         model, venv = build(method, spec)
         if checkpoint is not None:
