@@ -14,13 +14,12 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Callable
-from typing import Any
 
 import gymnasium
 import numpy as np
 
 from benchmarks.tasks import Task
-from et_envs.evaluation import evaluate_episodic
+from et_envs.evaluation import evaluate_episodic, summarise
 from et_envs.evaluation import evaluation_contexts as _suite_contexts
 
 #: Summary columns every evaluation reports, before the task's metric columns.
@@ -112,7 +111,7 @@ class Evaluator:
                 if terminated or truncated:
                     running[i] = False
                     final_infos[i] = info
-        return self._columns(_means(returns, final_infos))
+        return self._columns(summarise(returns, final_infos))
 
     def _columns(self, means: dict[str, float]) -> dict[str, float]:
         summary = {
@@ -129,19 +128,3 @@ class Evaluator:
             if env is not None:
                 env.close()
         self._episodic_env, self._step_envs = None, []
-
-
-def _means(returns: np.ndarray, infos: list[dict[str, Any]]) -> dict[str, float]:
-    """The same summary as ``evaluate_episodic``: mean return, success rate (NaN without
-    success), and the mean of every scalar final-step ``info`` value over the episodes that
-    report it."""
-    scalars: dict[str, list[float]] = {}
-    for info in infos:
-        for key, value in info.items():
-            if isinstance(value, (bool, int, float, np.floating, np.bool_)) and key != "n_steps":
-                scalars.setdefault(key, []).append(float(value))
-    means = {"return": float(np.mean(returns))}
-    success = scalars.pop("is_success", None)
-    means["success"] = float(np.mean(success)) if success else math.nan
-    means.update({key: float(np.mean(values)) for key, values in scalars.items()})
-    return means

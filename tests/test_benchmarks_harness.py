@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import gymnasium
@@ -19,6 +20,7 @@ from benchmarks.spec import Run, RunSpec
 from benchmarks.sweep import Sweep, from_toml, parse_assignment
 from benchmarks.tasks import TASKS, get_task
 from et_envs.evaluation import evaluation_contexts as suite_contexts
+from et_envs.evaluation import summarise
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
 
@@ -129,6 +131,20 @@ def test_evaluation_rejects_wrong_policy_shapes():
     with pytest.raises(ValueError, match="expected \\(2, 5\\)"):
         evaluator.step_based(lambda obs: np.zeros((len(obs), 4)))
     evaluator.close()
+
+
+def test_one_summary_rule_for_every_evaluation():
+    infos = [
+        {"is_success": True, "distance": 0.5, "n_steps": 5, "note": "text"},
+        {"is_success": False, "distance": 1.5, "unstable": np.bool_(True)},
+    ]
+    assert summarise([1.0, 3.0], infos) == {
+        "return": 2.0,
+        "success": 0.5,
+        "distance": 1.0,
+        "unstable": 1.0,
+    }
+    assert math.isnan(summarise([1.0], [{"distance": 0.2}])["success"])
 
 
 # ------------------------------------------------------------------ recorder

@@ -1,6 +1,7 @@
 """The NumPy ProMP and PD controller of et_envs.movement."""
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +19,10 @@ TASK_PROMPS = {
 
 def reference_cases():
     if not REFERENCE.is_file():
-        pytest.skip(f"reference fixture not found at {REFERENCE}")
+        message = f"reference fixture not found at {REFERENCE}"
+        if os.environ.get("CI"):  # on CI the fixture is part of the checkout: a missing one fails
+            pytest.fail(f"{message} (CI is set)")
+        pytest.skip(message)
     data = json.loads(REFERENCE.read_text())["tasks"]
     return [(task, case) for task, cases in data.items() for case in cases]
 

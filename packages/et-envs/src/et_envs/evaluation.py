@@ -7,7 +7,8 @@ context distribution, so they share the evaluation contexts too.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
 
 import gymnasium
 import numpy as np
@@ -35,19 +36,32 @@ def evaluate_episodic(
     Returns:
         ``return`` (mean episode return), ``success`` (success rate; NaN for tasks without
         success) and the mean of every scalar final-step metric the env reports in ``info``
-        (e.g. ``distance``, ``max_height``), under its own key.
+        (e.g. ``distance``, ``max_height``), under its own key: :func:`summarise`.
     """
-    returns, scalars = [], {}
+    returns, infos = [], []
     for context in contexts:
         env.reset(options={"context": context})
         _, episode_return, _, _, info = env.step(policy(context))
         returns.append(episode_return)
+        infos.append(info)
+    return summarise(returns, infos)
+
+
+def summarise(returns: Sequence[float], infos: Sequence[Mapping[str, Any]]) -> dict[str, float]:
+    """The summary of a set of episodes, from their returns and final-step ``info`` dicts.
+
+    Returns:
+        ``return`` (mean return), ``success`` (mean of ``info["is_success"]``; NaN when no
+        episode reports it) and, under its own key, the mean of every other scalar ``info``
+        value over the episodes that report it (``n_steps`` excepted).
+    """
+    scalars: dict[str, list[float]] = {}
+    for info in infos:
         for key, value in info.items():
             if isinstance(value, (bool, int, float, np.floating, np.bool_)) and key != "n_steps":
                 scalars.setdefault(key, []).append(float(value))
     result = {"return": float(np.mean(returns))}
-    result["success"] = (
-        float(np.mean(scalars.pop("is_success"))) if "is_success" in scalars else float("nan")
-    )
+    success = scalars.pop("is_success", None)
+    result["success"] = float(np.mean(success)) if success else float("nan")
     result.update({key: float(np.mean(values)) for key, values in scalars.items()})
     return result

@@ -86,11 +86,6 @@ class ProMP:
         """Length of the flat weight vector, ``dof * n_basis``."""
         return self.dof * self.n_basis
 
-    @property
-    def times(self) -> np.ndarray:
-        """Sample times ``t_k = k * dt``, shape ``(T,)``, seconds."""
-        return np.arange(1, self.T + 1) * self.dt
-
     def weight_matrix(self, w: np.ndarray) -> np.ndarray:
         """Validate a flat weight vector and reshape it to ``W`` of shape ``(dof, n_basis)``."""
         w = np.asarray(w, dtype=np.float64)
