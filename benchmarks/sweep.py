@@ -16,6 +16,7 @@ A sweep file has the same fields as ``python -m benchmarks run``'s options::
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,17 +27,6 @@ from benchmarks.methods import get_method
 from benchmarks.spec import RunSpec, check_count
 from benchmarks.tasks import get_task
 
-#: the fields a sweep file may hold
-FIELDS = (
-    "methods",
-    "tasks",
-    "seeds",
-    "env_steps",
-    "eval_every",
-    "eval_episodes",
-    "results",
-    "overrides",
-)
 #: evaluations per run when ``eval_every`` is not given
 DEFAULT_EVALUATIONS = 20
 
@@ -58,14 +48,16 @@ class Sweep:
         check_count("sweep", "eval_episodes", self.eval_episodes)
         if self.eval_every is not None:
             check_count("sweep", "eval_every", self.eval_every)
-        for seed in self.seeds:
-            check_count("sweep", "seeds", seed, minimum=0)
         for name in ("methods", "tasks", "seeds"):
             values = getattr(self, name)
+            if not isinstance(values, tuple):
+                raise ValueError(f"sweep: {name} must be a list, got {values!r}")
             if not values:
                 raise ValueError(f"sweep: {name} must not be empty")
             if len(set(values)) != len(values):
                 raise ValueError(f"sweep: {name} has duplicates: {list(values)}")
+        for seed in self.seeds:
+            check_count("sweep", "seeds", seed, minimum=0)
         for method in self.methods:
             get_method(method)
         for task in self.tasks:
@@ -110,25 +102,26 @@ def from_toml(path: Path) -> tuple[Sweep, Path | None]:
         data = tomllib.loads(path.read_text())
     except (OSError, tomllib.TOMLDecodeError) as error:
         raise ValueError(f"sweep file {path}: {error}") from error
-    unknown = sorted(set(data) - set(FIELDS))
+    fields = {f.name: f for f in dataclasses.fields(Sweep)}
+    allowed = [*fields, "results"]
+    unknown = sorted(set(data) - set(allowed))
     if unknown:
-        raise ValueError(f"sweep file {path}: unknown fields {unknown}; allowed: {list(FIELDS)}")
-    missing = [f for f in ("methods", "tasks", "seeds", "env_steps") if f not in data]
+        raise ValueError(f"sweep file {path}: unknown fields {unknown}; allowed: {allowed}")
+    required = [name for name, f in fields.items() if f.default is dataclasses.MISSING]
+    missing = [name for name in required if name not in data]
     if missing:
         raise ValueError(f"sweep file {path}: missing fields {missing}")
-    overrides = data.get("overrides", {})
-    if not all(isinstance(table, dict) for table in overrides.values()):
+    results = data.pop("results", None)
+    if results is not None and not isinstance(results, str):
+        raise ValueError(f"sweep file {path}: results must be a path string, got {results!r}")
+    overrides = data.pop("overrides", {})
+    if not isinstance(overrides, dict) or not all(isinstance(t, dict) for t in overrides.values()):
         raise ValueError(f"sweep file {path}: [overrides.<method>] must be tables")
-    sweep = Sweep(
-        methods=tuple(data["methods"]),
-        tasks=tuple(data["tasks"]),
-        seeds=tuple(data["seeds"]),
-        env_steps=data["env_steps"],
-        eval_every=data.get("eval_every"),
-        eval_episodes=data.get("eval_episodes", 10),
-        overrides=pairs_by_method(overrides),
-    )
-    results = data.get("results")
+    values = {name: tuple(v) if isinstance(v, list) else v for name, v in data.items()}
+    try:
+        sweep = Sweep(**values, overrides=pairs_by_method(overrides))
+    except ValueError as error:
+        raise ValueError(f"sweep file {path}: {error}") from error
     return sweep, (path.parent / results if results is not None else None)
 
 

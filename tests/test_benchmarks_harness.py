@@ -312,6 +312,29 @@ def test_the_sb3_config_file_values_fit_their_types():
             get_method(method).resolve(spec(method=method, task=task))
 
 
+@pytest.mark.parametrize(
+    "path",
+    sorted(Path(__file__).resolve().parents[1].glob("benchmarks/results/*/*.toml")) + [EXAMPLE],
+    ids=lambda p: f"{p.parent.name}/{p.name}",
+)
+def test_every_committed_sweep_file_still_loads(path):
+    sweep, _ = from_toml(path)
+    assert sweep.specs()
+
+
+def test_sweep_files_are_checked_like_the_command_line(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text('methods = "ppo"\ntasks = ["Reacher5d-dense"]\nseeds = [0]\nenv_steps = 10\n')
+    with pytest.raises(ValueError, match="methods must be a list, got 'ppo'"):
+        from_toml(path)
+    path.write_text(
+        'methods = ["ppo"]\ntasks = ["Reacher5d-dense"]\nseeds = [0]\nenv_steps = 10\n'
+        "eval_every = 0\n"
+    )
+    with pytest.raises(ValueError, match="bad.toml: sweep: eval_every must be a positive"):
+        from_toml(path)
+
+
 # ------------------------------------------------------------------ scores
 
 
