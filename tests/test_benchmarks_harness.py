@@ -322,16 +322,21 @@ def test_every_committed_sweep_file_still_loads(path):
     assert sweep.specs()
 
 
-def test_sweep_files_are_checked_like_the_command_line(tmp_path):
+SWEEP_FILE = 'tasks = ["Reacher5d-dense"]\nseeds = [0]\nenv_steps = 10\n'
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ('methods = "ppo"\n' + SWEEP_FILE, "methods must be a list, got 'ppo'"),
+        ('methods = ["ppo"]\neval_every = 0\n' + SWEEP_FILE, "eval_every must be a positive"),
+        ('methods = ["ppo"]\nresults = 3\n' + SWEEP_FILE, "results must be a path string"),
+    ],
+)
+def test_sweep_files_are_checked_like_the_command_line(tmp_path, text, message):
     path = tmp_path / "bad.toml"
-    path.write_text('methods = "ppo"\ntasks = ["Reacher5d-dense"]\nseeds = [0]\nenv_steps = 10\n')
-    with pytest.raises(ValueError, match="methods must be a list, got 'ppo'"):
-        from_toml(path)
-    path.write_text(
-        'methods = ["ppo"]\ntasks = ["Reacher5d-dense"]\nseeds = [0]\nenv_steps = 10\n'
-        "eval_every = 0\n"
-    )
-    with pytest.raises(ValueError, match="bad.toml: sweep: eval_every must be a positive"):
+    path.write_text(text)
+    with pytest.raises(ValueError, match=f"bad.toml: .*{message}"):
         from_toml(path)
 
 
