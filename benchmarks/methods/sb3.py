@@ -112,9 +112,9 @@ def _steps_per_timestep(method: str, task: Task) -> int:
     return task.episode_length if _episodic(method) else 1
 
 
-def hyperparameters(method: str, spec: RunSpec) -> dict[str, Any]:
-    """The run's SB3 keyword arguments (plus ``normalize``): config file, then overrides."""
-    task = get_task(spec.task)
+def hyperparameters(method: str, spec: RunSpec, task: Task) -> dict[str, Any]:
+    """The run's SB3 keyword arguments (plus ``normalize``) on ``task`` (``spec.task``'s):
+    config file, then overrides."""
     sections = _config_file()[method]
     allowed = _allowed(method)
     values: dict[str, Any] = {}
@@ -141,7 +141,7 @@ def _resolver(method: str):
             "eval_env_id": task.episodic_id if _episodic(method) else task.step_id,
             "env_steps_per_timestep": _steps_per_timestep(method, task),
             "config_file": CONFIG_PATH.name,
-            "hyperparameters": hyperparameters(method, spec),
+            "hyperparameters": hyperparameters(method, spec, task),
         }
 
     return resolve
@@ -240,7 +240,10 @@ def load_algorithm_state(model: BaseAlgorithm, venv, state: dict[str, Any], path
         for name, value in state["tensors"].items():
             recursive_getattr(model, name).data.copy_(value)
         for name in COUNTERS:
-            setattr(model, name, state["counters"][name])
+            value, kind = state["counters"][name], type(getattr(model, name))
+            if type(value) is not kind or (kind is int and value < 0):
+                raise ValueError(f"counter {name} must be a {kind.__name__}, got {value!r}")
+            setattr(model, name, value)
         rng = state["rng"]
         torch.set_rng_state(rng["torch"])
         kind, keys, *rest = rng["numpy"]
