@@ -20,16 +20,21 @@ from et_agent.checkpoint import load_checkpoint, save_checkpoint
 
 pytestmark = [pytest.mark.slow, pytest.mark.filterwarnings("ignore::UserWarning")]
 
+SMALL = ("policy_kwargs", {"net_arch": [16, 16]})  # cheap networks: the test is about files
 OVERRIDES = {
-    "sac": (("learning_starts", 200), ("batch_size", 32)),
-    "bb-ppo": (("n_steps", 4), ("batch_size", 4)),
-    "ppo": (("n_steps", 128), ("batch_size", 64)),
+    "sac": (("learning_starts", 300), ("batch_size", 16), SMALL),
+    "bb-ppo": (("n_steps", 4), ("batch_size", 4), SMALL),
+    "ppo": (("n_steps", 128), ("batch_size", 64), SMALL),
 }
 
 
 @pytest.fixture(autouse=True)
-def no_git(monkeypatch):
+def no_git_one_thread(monkeypatch):
     monkeypatch.setattr(provenance, "git_commit", lambda: "test-commit")
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
 
 
 def make(method: str) -> RunSpec:
@@ -71,11 +76,11 @@ def assert_same(a, b):
 def test_the_state_round_trips_into_a_fresh_model(tmp_path, method):
     spec = make(method)
     model, venv = sb3.build(method, spec)
-    model.learn(600 if method != "bb-ppo" else 12)
+    model.learn(400 if method != "bb-ppo" else 12)
     saved = sb3.algorithm_state(model, venv)
     assert saved["counters"]["num_timesteps"] > 0 and saved["counters"]["_n_updates"] > 0
     if method == "sac":
-        assert saved["replay_buffer"]["pos"] == 600
+        assert saved["replay_buffer"]["pos"] == 400
     else:
         assert not torch.equal(
             saved["vecnormalize"]["obs_rms"]["mean"],
@@ -127,7 +132,7 @@ def checkpointed(tmp_path_factory):
     roots = {}
     for method in OVERRIDES:
         root = tmp_path_factory.mktemp(method)
-        outcome = execute(make(method), root, time_limit=0.0)
+        outcome = execute(make(method), root, threads=1, time_limit=0.0)
         assert outcome.status == "interrupted", outcome.message
         roots[method] = root
     return roots
