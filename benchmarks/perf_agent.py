@@ -144,10 +144,12 @@ def projections_section(args: argparse.Namespace) -> str:
 def world_model_section(args: argparse.Namespace) -> str:
     """Updates/s and held-out return error of the world model for each time patch ``k``."""
     import dataclasses
-    import tempfile
 
+    import gymnasium
+
+    from et_agent.agent import EpisodeTransformer
     from et_agent.config import preset
-    from et_agent.train import Trainer
+    from et_agent.loop import Collector
 
     threads = args.threads[0]
     torch.set_num_threads(threads)
@@ -164,9 +166,9 @@ def world_model_section(args: argparse.Namespace) -> str:
     for task in args.tasks:
         n_total = args.episodes + args.held_out
         base = preset(task, n_seed=args.episodes, threads=threads)
-        with tempfile.TemporaryDirectory() as tmp:
-            collector = Trainer(dataclasses.replace(base, env_steps=(n_total + 1) * 1000), tmp)
-            collector.collect(n_total)
+        env = gymnasium.make(task)
+        collector = EpisodeTransformer(base, env, capacity=n_total)
+        collector.collect(Collector(env, seed=base.seed), n_total)
         data = collector.buffer.state_dict()
         train_part = {
             key: value[: args.episodes] if key != "size" else args.episodes
@@ -176,8 +178,7 @@ def world_model_section(args: argparse.Namespace) -> str:
         held = type(held_out)(*(field[args.episodes :] for field in held_out))
         for k in args.patches:
             config = dataclasses.replace(base, model=dataclasses.replace(base.model, time_patch=k))
-            with tempfile.TemporaryDirectory() as tmp:
-                trainer = Trainer(dataclasses.replace(config, env_steps=(n_total + 1) * 1000), tmp)
+            trainer = EpisodeTransformer(config, env, capacity=n_total)
             trainer.buffer.load_state_dict(train_part)
             trainer.fit_normalisers()
             start = time.perf_counter()

@@ -10,7 +10,6 @@ import pytest
 from benchmarks import provenance
 from benchmarks.executors import run_sweep
 from benchmarks.methods import get_method
-from benchmarks.methods.et import copy_progress
 from benchmarks.spec import RunSpec
 
 pytestmark = [pytest.mark.slow, pytest.mark.filterwarnings("ignore::UserWarning")]
@@ -76,7 +75,6 @@ def test_sb3_methods_stop_at_a_checkpoint_and_resume(tmp_path):
 
 
 def test_the_et_adapter_runs_the_trainer(tmp_path):
-    pytest.importorskip("et_agent.train")
     spec = make("et", 2400)
     config = get_method("et").resolve(spec)
     assert (config["seed"], config["env_steps"], config["eval_episodes"]) == (0, 2400, 2)
@@ -97,19 +95,3 @@ def test_the_et_adapter_runs_the_trainer(tmp_path):
             "eval_distance",
         ]
     assert json.loads((run_dir / "config.json").read_text())["method"]["n_seed"] == 4
-
-
-def test_et_progress_is_mapped_to_the_harness_columns(tmp_path):
-    source = tmp_path / "et.csv"
-    source.write_text(
-        "iteration,env_steps,wall_s,eval_return,eval_success,eval_distance,loss\n"
-        "0,0,0.1,-10,,0.5,\n3,600,2.0,-5,,0.2,0.3\n"
-    )
-    target = tmp_path / "progress.csv"
-    copy_progress(source, target, make("et"))
-    rows = target.read_text().splitlines()
-    assert rows[0] == "env_steps,wall_s,eval_return,eval_success,eval_unstable,eval_distance"
-    assert rows[2] == "600.0,2.0,-5.0,nan,nan,0.2"
-    source.write_text("env_steps,eval_return\n0,1\n")
-    with pytest.raises(ValueError, match="lacks the columns \\['wall_s', 'eval_success'\\]"):
-        copy_progress(source, target, make("et"))

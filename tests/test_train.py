@@ -16,9 +16,9 @@ from et_agent.deploy import load_policy
 from et_agent.gaussian import Gaussian
 from et_agent.imagination import policy_loss
 from et_agent.movement import TorchProMP
-from et_agent.policy import GaussianPolicy, PolicyConfig
+from et_agent.policy import EMAPolicy, GaussianPolicy, PolicyConfig
 from et_agent.train import TrainingDiverged, train
-from et_agent.trust_region import EMAPolicy, TrustRegionConfig, distance_parts
+from et_agent.trust_region import TrustRegionConfig, distance_parts
 from et_agent.world_model import WorldModelConfig
 from et_envs.movement import ProMP
 
@@ -265,7 +265,7 @@ def test_corrupt_checkpoint_raises_a_clear_error(tmp_path):
 
 
 def test_nan_loss_stops_and_keeps_the_last_good_checkpoint(tmp_path, monkeypatch):
-    import et_agent.train as train_module
+    import et_agent.agent as train_module
 
     config = tiny()
     train(config, tmp_path, progress=False, stop_after=2)

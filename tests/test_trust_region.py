@@ -11,10 +11,9 @@ from scipy.optimize import minimize
 from torch.distributions import MultivariateNormal, kl_divergence
 
 from et_agent.gaussian import Gaussian
-from et_agent.policy import GaussianPolicy, PolicyConfig
+from et_agent.policy import EMAPolicy, GaussianPolicy, PolicyConfig
 from et_agent.trust_region import (
     PROJECTIONS,
-    EMAPolicy,
     TrustRegionConfig,
     distance_parts,
     project,

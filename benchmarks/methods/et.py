@@ -1,71 +1,59 @@
-"""``et``: the Episode Transformer, through its own trainer.
+"""``et``: the Episode Transformer (:class:`et_agent.agent.EpisodeTransformer`) in the harness.
 
-``et_agent.train.train(config, out_dir, resume=True)`` trains (resuming from ``out_dir``'s
-checkpoint) with ``config = et_agent.config.preset(episodic_id)`` updated by the run's seed,
-budget, evaluation settings and overrides, and writes ``out_dir/progress.csv``. The adapter
-runs it in ``<run_dir>/et/`` and copies that CSV into the harness format; the trainer logs
-the same ``eval_*`` columns as :mod:`benchmarks.evaluation`, on the same fixed contexts.
+The run builds the agent and collector exactly as ``et-train`` does
+(``et_agent.train.build``) with ``config = et_agent.config.preset(episodic_id)`` updated by the
+run's seed, budget, evaluation settings and overrides, and drives them with
+:class:`et_agent.loop.Loop`. Evaluations, ``progress.csv`` and checkpoints go through the
+harness's :class:`~benchmarks.recorder.Recorder`, like every other method, at the trainer's own
+schedule: after every ``eval_every`` iterations and after the last one (the evaluation is the
+policy's mean on the suite's fixed contexts, as in ``et-train``). The checkpoint is
+``agent.pt``: the loop's whole state, written with ``et_agent.checkpoint.save_checkpoint``
+(checksummed, loaded without unpickling).
 
 Set by the harness: ``seed``, ``env_steps``, ``eval_episodes``, ``eval_every`` (iterations:
 ``spec.eval_every // (n_collect * T)``, at least 1) and ``threads = 1`` unless overridden
 (parallel runs must not oversubscribe the cores). Other ``TrainConfig`` fields:
 ``--set et.NAME=VALUE``; a nested config takes a table of the fields to change
-(``--set 'et.model={d_model=32, n_blocks=1}'``). The harness's time limit does not apply (the
-trainer checkpoints on its own schedule).
+(``--set 'et.model={d_model=32, n_blocks=1}'``).
 """
 
 from __future__ import annotations
 
-import csv
 import dataclasses
-import math
 from pathlib import Path
-from types import ModuleType
 from typing import Any
 
-from benchmarks.recorder import PROGRESS, ProgressLog, progress_columns
+import torch
+
+from benchmarks.evaluation import Evaluator
+from benchmarks.recorder import Recorder
 from benchmarks.spec import Method, RunSpec, checked_overrides
 from benchmarks.tasks import get_task
+from et_agent import config as et_config
+from et_agent.checkpoint import load_checkpoint, save_checkpoint
+from et_agent.loop import Loop
+from et_agent.policy import NumpyPolicy
+from et_agent.train import build, load_loop_state
 
-OUT_DIR = "et"
-REQUIRED = ("env_steps", "wall_s", "eval_return", "eval_success")
+AGENT_FILE = "agent.pt"
 _SET_BY_HARNESS = ("task", "seed", "env_steps", "eval_episodes")
 
 
-def _et_modules() -> tuple[ModuleType, ModuleType]:
-    try:
-        from et_agent import config as et_config
-        from et_agent import train as et_train
-    except ImportError as error:
-        raise RuntimeError(
-            "method 'et' needs et_agent.config.preset(env_id) and "
-            f"et_agent.train.train(config, out_dir), which are not importable ({error})"
-        ) from error
-    return et_config, et_train
-
-
-def config(spec: RunSpec) -> Any:
+def config(spec: RunSpec) -> et_config.TrainConfig:
     """The trainer's config for ``spec`` (module docstring)."""
-    et_config, _ = _et_modules()
     task = get_task(spec.task)
     preset = et_config.preset(task.episodic_id)
     tunable = [f.name for f in dataclasses.fields(preset) if f.name not in _SET_BY_HARNESS]
     overrides = checked_overrides("et", dict(spec.overrides), tunable)
-    data = et_config.config_to_dict(preset)
     n_collect = overrides.get("n_collect", preset.n_collect)
-    data.update(
+    harness = dict(
         seed=spec.seed,
         env_steps=spec.env_steps,
         eval_episodes=spec.eval_episodes,
         eval_every=max(1, spec.eval_every // (n_collect * task.episode_length)),
         threads=1,
     )
-    for name, value in overrides.items():
-        if isinstance(value, dict) and isinstance(data[name], dict):
-            data[name] = {**data[name], **value}
-        else:
-            data[name] = value
-    return et_config.config_from_dict(data)
+    return et_config.with_overrides(preset, {**harness, **overrides})
 
 
 def resolve(spec: RunSpec) -> dict[str, Any]:
@@ -73,32 +61,33 @@ def resolve(spec: RunSpec) -> dict[str, Any]:
 
 
 def run(spec: RunSpec, run_dir: Path) -> None:
-    _, et_train = _et_modules()
-    out_dir = run_dir / OUT_DIR
-    summary = et_train.train(config(spec), out_dir, resume=True, progress=False)
-    if not summary.get("finished", False):
-        raise RuntimeError(f"{spec.name}: the ET trainer returned unfinished: {summary}")
-    copy_progress(out_dir / PROGRESS, run_dir / PROGRESS, spec)
+    run_config = config(spec)
+    torch.set_num_threads(run_config.threads)
+    loop, n_iterations = build(run_config)
+    evaluator = Evaluator(get_task(spec.task), spec.eval_episodes)
+    try:
+        recorder = Recorder(spec, run_dir)
+        checkpoint = recorder.restore()
+        if checkpoint is not None:
+            path = checkpoint / AGENT_FILE
+            load_loop_state(loop, load_checkpoint(path), path, n_iterations)
+        mean = NumpyPolicy(lambda context: loop.agent.act(context, deterministic=True))
+
+        def evaluate() -> dict[str, float]:
+            return evaluator.episodic(mean)
+
+        def save(directory: Path) -> None:
+            save_checkpoint(directory / AGENT_FILE, loop.state_dict())
+
+        def after_iteration(loop: Loop) -> None:
+            if loop.iteration % run_config.eval_every == 0 or loop.iteration == n_iterations:
+                recorder.reached(loop.collector.env_steps, evaluate, save)
+
+        recorder.begin(evaluate)
+        loop.run(lambda loop: loop.iteration >= n_iterations, after_iteration)
+    finally:
+        evaluator.close()
+        loop.collector.env.close()
 
 
-def copy_progress(source: Path, target: Path, spec: RunSpec) -> None:
-    """Rewrite the trainer's ``progress.csv`` ``source`` as the harness's ``target``
-    (harness columns the trainer did not log are ``nan``)."""
-    with source.open(newline="") as file:
-        reader = csv.DictReader(file)
-        missing = [c for c in REQUIRED if c not in (reader.fieldnames or ())]
-        if missing:
-            raise ValueError(
-                f"{source}: the ET trainer's progress lacks the columns {missing} "
-                f"(has {reader.fieldnames})"
-            )
-        rows = list(reader)
-    log = ProgressLog(target, progress_columns(get_task(spec.task)))
-    log.truncate(-1)
-    for row in rows:
-        log.append(
-            {c: float(row[c]) if row.get(c) not in (None, "") else math.nan for c in log.columns}
-        )
-
-
-METHOD = Method(name="et", summary="Episode Transformer (et_agent.train)", resolve=resolve, run=run)
+METHOD = Method(name="et", summary="Episode Transformer (et_agent.agent)", resolve=resolve, run=run)

@@ -1,7 +1,9 @@
 """BB-TRPL: model-free black-box RL with trust-region projection layers (Otto et al., 2023).
 
 The episodic task is a one-step MDP: observe a context ``c``, choose one MP weight vector
-``w ~ pi(w | c)``, receive the episode return ``R``. One iteration of :class:`BBTRPL`:
+``w ~ pi(w | c)``, receive the episode return ``R``. One iteration of :class:`BBTRPL`
+(:meth:`BBTRPL.train_iteration`, driven by :class:`et_agent.loop.Loop` like the Episode
+Transformer):
 
 1. sample ``N = episodes_per_iteration`` contexts (env resets) and, for each, one weight vector
    from the *projected* policy ``q(w | c) = project(pi_theta(c), pi_prev(c))``, where
@@ -16,10 +18,11 @@ The episodic task is a one-step MDP: observe a context ``c``, choose one MP weig
 
 The algorithm knows nothing about MuJoCo: it sees a Gymnasium env whose observation is the
 context, whose action is the weight vector and whose single step returns the episode return
-(``et_envs.episodic.EpisodicEnv``, or any env with that interface). Iterations are
-reproducible from ``config.seed`` alone: the first reset of iteration ``k`` is seeded with a
-seed derived from ``(seed, k)``, and all sampling uses the agent's own generator, which
-:meth:`BBTRPL.state_dict` saves, so a resumed run continues exactly as an uninterrupted one.
+(``et_envs.episodic.EpisodicEnv``, or any env with that interface), through
+:class:`et_agent.loop.Collector`. Iterations are reproducible from ``config.seed`` alone: the
+first reset of iteration ``k`` is seeded with a seed derived from ``(seed, k)``, and all
+sampling uses the agent's own generator, which :meth:`BBTRPL.state_dict` saves, so a resumed
+run continues exactly as an uninterrupted one.
 
 Defaults are the box-pushing setting of Otto et al. (2023). The same values are used for
 every task of this suite unless a run overrides them:
@@ -30,7 +33,7 @@ hyperparameter                  Reacher5d            BoxPush              Hopper
 projection                      kl                   kl                   kl
 mean bound ``eps_mu``           0.05                 0.05                 0.05
 covariance bound ``eps_Sigma``  1e-3                 1e-3                 1e-3
-trust-region loss weight beta   10                   10                   10
+trust-region weight ``beta``    10                   10                   10
 policy / critic learning rate   3e-4 / 3e-4          3e-4 / 3e-4          3e-4 / 3e-4
 policy / critic hidden layers   (128, 128) / (256,   (128, 128) / (256,   (128, 128) / (256,
                                 256)                 256)                 256)
@@ -47,16 +50,17 @@ from __future__ import annotations
 
 import copy
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
-import gymnasium
 import numpy as np
 import torch
-from torch import Tensor, nn
+from torch import Tensor
 
 from et_agent.gaussian import Gaussian
-from et_agent.policy import GaussianPolicy, PolicyConfig
+from et_agent.loop import Collector, Stats
+from et_agent.modules import Normaliser, mlp
+from et_agent.policy import GaussianPolicy, NumpyPolicy, PolicyConfig
 from et_agent.trust_region import (
     TrustRegionConfig,
     project,
@@ -69,29 +73,27 @@ from et_agent.trust_region import (
 class BBTRPLConfig:
     """BB-TRPL hyperparameters (defaults: Otto et al. 2023, box pushing; module docstring).
 
+    Nested like :class:`et_agent.config.TrainConfig`: ``policy`` and ``trust_region`` are the
+    same configs the Episode Transformer uses (``trust_region.loss_weight`` is ``beta``).
+
     Attributes:
         episodes_per_iteration: episodes (contexts) sampled per iteration, ``N``.
-        policy_hidden_sizes, critic_hidden_sizes: ReLU hidden-layer widths.
-        covariance: ``"diag"`` or ``"full"``; the covariance is a parameter shared by all
-            contexts.
-        init_std: initial standard deviation of every MP weight (weight units).
-        projection: ``"kl"``, ``"w2"`` or ``"frobenius"``.
-        mean_bound, cov_bound: ``eps_mu``, ``eps_Sigma`` of the projection.
-        trust_region_weight: ``beta``, weight of the trust-region loss.
+        policy: the Gaussian policy (hidden widths, covariance type, initial std).
+        critic_hidden_sizes: ReLU hidden-layer widths of the value MLP.
+        trust_region: projection, bounds ``eps_mu``, ``eps_Sigma`` and weight ``beta``.
         policy_lr, critic_lr: Adam learning rates.
         policy_epochs, critic_epochs: full-batch gradient steps per iteration.
         seed: seeds the network initialisation, the weight sampling and the env resets.
     """
 
     episodes_per_iteration: int = 76
-    policy_hidden_sizes: tuple[int, ...] = (128, 128)
+    policy: PolicyConfig = field(
+        default_factory=lambda: PolicyConfig(hidden_sizes=(128, 128), covariance="full")
+    )
     critic_hidden_sizes: tuple[int, ...] = (256, 256)
-    covariance: str = "full"
-    init_std: float = 1.0
-    projection: str = "kl"
-    mean_bound: float = 0.05
-    cov_bound: float = 1e-3
-    trust_region_weight: float = 10.0
+    trust_region: TrustRegionConfig = field(
+        default_factory=lambda: TrustRegionConfig(cov_bound=1e-3)
+    )
     policy_lr: float = 3e-4
     critic_lr: float = 3e-4
     policy_epochs: int = 20
@@ -101,7 +103,7 @@ class BBTRPLConfig:
     def __post_init__(self) -> None:
         for name in ("episodes_per_iteration", "policy_epochs", "critic_epochs"):
             value = getattr(self, name)
-            if not isinstance(value, int) or value < 1:
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"BBTRPLConfig: {name} must be a positive integer, got {value!r}")
         if self.episodes_per_iteration < 2:
             raise ValueError(
@@ -110,36 +112,24 @@ class BBTRPLConfig:
             )
         for name in ("policy_lr", "critic_lr"):
             value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"BBTRPLConfig: {name} must be finite and > 0, got {value!r}")
-        if any(not isinstance(h, int) or h < 1 for h in self.critic_hidden_sizes):
+        if any(
+            isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in self.critic_hidden_sizes
+        ):
             raise ValueError(
                 "BBTRPLConfig: critic_hidden_sizes must be positive integers, "
                 f"got {self.critic_hidden_sizes}"
             )
-        if not isinstance(self.seed, int) or self.seed < 0:
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(
                 f"BBTRPLConfig: seed must be a non-negative integer, got {self.seed!r}"
             )
-        # The policy and trust-region configs check the rest when they are built.
-        self.policy_config()
-        self.trust_region_config()
-
-    def policy_config(self) -> PolicyConfig:
-        return PolicyConfig(
-            hidden_sizes=tuple(self.policy_hidden_sizes),
-            covariance=self.covariance,
-            contextual_cov=False,
-            init_std=self.init_std,
-        )
-
-    def trust_region_config(self) -> TrustRegionConfig:
-        return TrustRegionConfig(
-            projection=self.projection,
-            mean_bound=self.mean_bound,
-            cov_bound=self.cov_bound,
-            loss_weight=self.trust_region_weight,
-        )
+        for name, kind in (("policy", PolicyConfig), ("trust_region", TrustRegionConfig)):
+            if not isinstance(getattr(self, name), kind):
+                raise ValueError(
+                    f"BBTRPLConfig: {name} must be a {kind.__name__}, got {getattr(self, name)!r}"
+                )
 
 
 @dataclass(frozen=True)
@@ -164,19 +154,20 @@ class BBTRPL:
 
     def __init__(self, context_dim: int, weight_dim: int, config: BBTRPLConfig | None = None):
         self.config = config = BBTRPLConfig() if config is None else config
-        self.trust_region = config.trust_region_config()
+        self.trust_region = config.trust_region
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(config.seed)
-            self.policy = GaussianPolicy(context_dim, weight_dim, config.policy_config())
-            self.critic = _mlp(context_dim, config.critic_hidden_sizes, 1)
+            self.policy = GaussianPolicy(context_dim, weight_dim, config.policy)
+            self.critic = mlp(context_dim, config.critic_hidden_sizes, 1)
         #: the policy at the start of the previous iteration: the sampling projection's anchor
         self.previous_policy = copy.deepcopy(self.policy).requires_grad_(False)
         self.policy_optimizer = torch.optim.Adam(self.policy.parameters(), lr=config.policy_lr)
         self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=config.critic_lr)
         self.generator = torch.Generator().manual_seed(config.seed)
         self.iteration = 0
-        #: running count, mean and sum of squared deviations of all returns seen (Welford)
-        self.return_stats = torch.zeros(3, dtype=torch.float64)
+        #: running statistics of all returns seen; the critic predicts standardised returns
+        self.return_norm = Normaliser((), dtype=torch.float64, running=True)
+        self._sample = NumpyPolicy(lambda context: self.act(context, deterministic=False))
 
     # ------------------------------------------------------------------ acting
 
@@ -189,64 +180,56 @@ class BBTRPL:
         """
         return project(self.policy(contexts), self.previous_policy(contexts), self.trust_region)
 
-    def act(self, contexts: np.ndarray) -> np.ndarray:
-        """Deterministic weights for evaluation: the mean of ``q``, ``(B, d)`` float64.
+    @torch.no_grad()
+    def act(self, context: Tensor, deterministic: bool = False) -> Tensor:
+        """Weights ``(B, d)`` for ``context`` ``(B, context_dim)`` float32: the mean of ``q``
+        if ``deterministic`` (evaluation), else a sample of ``q`` (the agent's generator)."""
+        q = self.sampling_distribution(context)
+        return q.mean if deterministic else q.rsample(generator=self.generator)
 
-        Args:
-            contexts: ``(B, context_dim)``.
-        """
-        batch = torch.as_tensor(np.asarray(contexts), dtype=torch.float32)
-        return self.sampling_distribution(batch).mean.double().numpy()
-
-    def collect(self, env: gymnasium.Env) -> Batch:
-        """Run ``episodes_per_iteration`` episodes of ``env`` with weights sampled from ``q``."""
-        n = self.config.episodes_per_iteration
+    def collect(self, collector: Collector) -> Batch:
+        """Run ``episodes_per_iteration`` episodes with weights sampled from ``q``."""
         seeds = np.random.SeedSequence((self.config.seed, self.iteration))
         reset_seed = int(seeds.generate_state(1)[0])
-        contexts, weights, returns = [], [], []
-        for episode in range(n):
-            context, _ = env.reset(seed=reset_seed if episode == 0 else None)
-            c = torch.as_tensor(np.asarray(context), dtype=torch.float32).unsqueeze(0)
-            w = self.sampling_distribution(c).rsample(generator=self.generator)
-            _, episode_return, terminated, truncated, _ = env.step(w[0].double().numpy())
-            if not (terminated or truncated):
-                raise RuntimeError(
-                    f"BBTRPL: env {env} did not end its episode after one step; BB-TRPL needs an "
-                    "episodic env (one action = one whole episode)"
-                )
-            contexts.append(c[0])
-            weights.append(w[0])
-            returns.append(float(episode_return))
-        batch_contexts = torch.stack(contexts)
+        episodes = collector.collect(
+            self._sample, self.config.episodes_per_iteration, seed=reset_seed
+        )
+        contexts = torch.as_tensor(episodes.contexts, dtype=torch.float32)
         return Batch(
-            contexts=batch_contexts,
-            weights=torch.stack(weights),
-            returns=torch.tensor(returns, dtype=torch.float32),
-            sampling=self.sampling_distribution(batch_contexts),
+            contexts=contexts,
+            weights=torch.as_tensor(episodes.weights, dtype=torch.float32),
+            returns=torch.as_tensor(episodes.returns, dtype=torch.float32),
+            sampling=self.sampling_distribution(contexts),
         )
 
     # ------------------------------------------------------------------ learning
 
-    def train_iteration(self, env: gymnasium.Env) -> dict[str, float]:
-        """Collect one batch from ``env`` and update; returns statistics of the iteration."""
+    def start(self, collector: Collector) -> list[Stats]:
+        """Nothing happens before the first iteration (the :class:`~et_agent.loop.Agent` API)."""
+        return []
+
+    def train_iteration(self, collector: Collector) -> list[Stats]:
+        """Collect one batch and update; ``[stats]`` of the iteration."""
         start_policy = copy.deepcopy(self.policy.state_dict())
-        batch = self.collect(env)
+        batch = self.collect(collector)
         stats = self.update(batch)
         self.previous_policy.load_state_dict(start_policy)
         self.iteration += 1
-        return {
-            "episodes": float(len(batch.returns)),
-            "return_mean": float(batch.returns.mean()),
-            "return_std": float(batch.returns.std()),
-            **stats,
-        }
+        return [
+            {
+                "episodes": float(len(batch.returns)),
+                "return_mean": float(batch.returns.mean()),
+                "return_std": float(batch.returns.std()),
+                **stats,
+            }
+        ]
 
-    def update(self, batch: Batch) -> dict[str, float]:
+    def update(self, batch: Batch) -> Stats:
         """Policy and critic updates on ``batch`` (steps 2-4 of the module docstring)."""
         if not torch.isfinite(batch.returns).all():
             raise ValueError("BBTRPL.update: the batch's returns contain NaN or inf")
         with torch.no_grad():
-            values = self._denormalise(self.critic(batch.contexts).squeeze(-1))
+            values = self.return_norm.inverse(self.critic(batch.contexts).squeeze(-1))
             advantages = batch.returns - values
             advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
             old_log_prob = batch.sampling.log_prob(batch.weights)
@@ -264,8 +247,8 @@ class BBTRPL:
             dist.detach(), projected.detach(), batch.sampling, self.trust_region
         )
 
-        self._update_return_stats(batch.returns)
-        targets = self._normalise(batch.returns)
+        self.return_norm.update(batch.returns)
+        targets = self.return_norm(batch.returns)
         for _ in range(self.config.critic_epochs):
             critic_loss = (self.critic(batch.contexts).squeeze(-1) - targets).square().mean()
             self.critic_optimizer.zero_grad()
@@ -279,34 +262,11 @@ class BBTRPL:
             **activity.as_dict("projection_"),
         }
 
-    def _update_return_stats(self, returns: Tensor) -> None:
-        count, mean, m2 = self.return_stats.tolist()
-        x = returns.double()
-        n = x.numel()
-        batch_mean = float(x.mean())
-        delta = batch_mean - mean
-        total = count + n
-        mean += delta * n / total
-        m2 += float((x - batch_mean).square().sum()) + delta * delta * count * n / total
-        self.return_stats = torch.tensor([total, mean, m2], dtype=torch.float64)
-
-    def _moments(self) -> tuple[float, float]:
-        count, mean, m2 = self.return_stats.tolist()
-        std = math.sqrt(m2 / count) if count > 1 else 1.0
-        return mean, max(std, 1e-6)
-
-    def _normalise(self, returns: Tensor) -> Tensor:
-        mean, std = self._moments()
-        return ((returns.double() - mean) / std).float()
-
-    def _denormalise(self, values: Tensor) -> Tensor:
-        mean, std = self._moments()
-        return (values.double() * std + mean).float()
-
     # ------------------------------------------------------------------ checkpoints
 
     def state_dict(self) -> dict[str, Any]:
-        """Everything needed to continue exactly: networks, optimisers, generator, counters."""
+        """Everything needed to continue exactly: networks, optimisers, generator, counters
+        (tensors, numbers, strings and containers: ``et_agent.checkpoint`` can save it)."""
         return {
             "config": asdict(self.config),
             "policy": self.policy.state_dict(),
@@ -316,7 +276,7 @@ class BBTRPL:
             "critic_optimizer": self.critic_optimizer.state_dict(),
             "generator": self.generator.get_state(),
             "iteration": self.iteration,
-            "return_stats": self.return_stats.clone(),
+            "return_norm": self.return_norm.state_dict(),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -324,7 +284,9 @@ class BBTRPL:
         saved = state.get("config")
         current = asdict(self.config)
         if saved != current:
-            changed = sorted(k for k in current if saved is None or saved.get(k) != current[k])
+            changed = sorted(
+                k for k in current if not isinstance(saved, dict) or saved.get(k) != current[k]
+            )
             raise ValueError(
                 f"BBTRPL.load_state_dict: the checkpoint was made with another config "
                 f"(differs in {changed}); build the agent with the checkpoint's config"
@@ -336,14 +298,4 @@ class BBTRPL:
         self.critic_optimizer.load_state_dict(state["critic_optimizer"])
         self.generator.set_state(state["generator"])
         self.iteration = int(state["iteration"])
-        self.return_stats = state["return_stats"].clone()
-
-
-def _mlp(inputs: int, hidden: tuple[int, ...], outputs: int) -> nn.Sequential:
-    layers: list[nn.Module] = []
-    width = inputs
-    for size in hidden:
-        layers += [nn.Linear(width, size), nn.ReLU()]
-        width = size
-    layers.append(nn.Linear(width, outputs))
-    return nn.Sequential(*layers)
+        self.return_norm.load_state_dict(state["return_norm"])

@@ -156,6 +156,22 @@ def config_to_dict(config) -> dict[str, Any]:
     return dataclasses.asdict(config)
 
 
+def with_overrides(config, overrides: dict[str, Any]):
+    """``config`` with ``overrides`` (``{field: value}``; for a nested config a dict of the
+    nested fields to change, e.g. ``{"model": {"d_model": 32}}``; lists become tuples).
+
+    Raises:
+        ValueError: an unknown field, or a value its config refuses.
+    """
+    data = config_to_dict(config)
+    for name, value in overrides.items():
+        if isinstance(value, dict) and isinstance(data.get(name), dict):
+            data[name] = {**data[name], **value}
+        else:
+            data[name] = value
+    return config_from_dict(data, type(config))
+
+
 def config_from_dict(data: dict[str, Any], cls: type = TrainConfig):
     """Rebuild a (nested) config dataclass from :func:`config_to_dict` output.
 

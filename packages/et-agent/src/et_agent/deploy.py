@@ -10,12 +10,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import numpy as np
-import torch
 from safetensors.torch import load_file, save_file
 
 from et_agent.checkpoint import atomic_write
-from et_agent.policy import GaussianPolicy, PolicyConfig
+from et_agent.policy import GaussianPolicy, NumpyPolicy, PolicyConfig
 
 WEIGHTS_FILE, META_FILE = "policy.safetensors", "policy.json"
 
@@ -40,8 +38,11 @@ def save_policy(out_dir: Path, policy: GaussianPolicy, task: str) -> Path:
     return out_dir / WEIGHTS_FILE
 
 
-class DeployedPolicy:
+class DeployedPolicy(NumpyPolicy):
     """``policy(context) -> weights``: the mean of the trained Gaussian, as NumPy.
+
+    ``policy(context)`` takes ``(d_c,)`` or ``(B, d_c)`` and returns float64 MP weights of the
+    same leading shape (:class:`~et_agent.policy.NumpyPolicy`).
 
     Attributes:
         task: the episodic env id the policy was trained on (execute its weights there).
@@ -51,15 +52,7 @@ class DeployedPolicy:
     def __init__(self, network: GaussianPolicy, task: str) -> None:
         self.network = network.eval()
         self.task = task
-
-    def __call__(self, context) -> np.ndarray:
-        """Mean MP weights for ``context`` ``(d_c,)`` or ``(B, d_c)``; same leading shape."""
-        context = np.asarray(context, dtype=np.float32)
-        single = context.ndim == 1
-        with torch.no_grad():
-            weights = self.network.mean_action(torch.from_numpy(np.atleast_2d(context)))
-        weights = weights.double().numpy()
-        return weights[0] if single else weights
+        super().__init__(self.network.mean_action)
 
 
 def load_policy(path: Path | str) -> DeployedPolicy:

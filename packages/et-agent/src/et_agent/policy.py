@@ -10,15 +10,19 @@ Standard deviations (the Cholesky diagonal) are ``softplus(raw + shift) + min_st
 
 from __future__ import annotations
 
+import copy
 import math
 import numbers
+from collections.abc import Callable
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
 
 from et_agent.gaussian import Gaussian
+from et_agent.modules import mlp
 
 COVARIANCE_TYPES = ("diag", "full")
 
@@ -77,12 +81,8 @@ class GaussianPolicy(nn.Module):
         self.config = config = PolicyConfig() if config is None else config
         self.context_dim = context_dim = int(context_dim)
         self.action_dim = action_dim = int(action_dim)
-        layers: list[nn.Module] = []
-        width = context_dim
-        for hidden in config.hidden_sizes:
-            layers += [nn.Linear(width, hidden), nn.ReLU()]
-            width = hidden
-        self.trunk = nn.Sequential(*layers)
+        self.trunk = mlp(context_dim, config.hidden_sizes, None)
+        width = config.hidden_sizes[-1] if config.hidden_sizes else context_dim
         self.mean_head = nn.Linear(width, action_dim)
 
         diag = config.covariance == "diag"
@@ -149,3 +149,78 @@ class GaussianPolicy(nn.Module):
 def _inverse_softplus(y: float) -> float:
     """``x`` with ``softplus(x) == y`` for ``y > 0``."""
     return y + math.log(-math.expm1(-y))
+
+
+class EMAPolicy(nn.Module):
+    """Lagged copy of a policy, ``theta_old <- alpha theta_old + (1 - alpha) theta`` (Eq. 5).
+
+    Calling it returns the lagged policy's distribution without grad. Its state_dict holds the
+    lagged parameters (checkpoint it with the agent).
+
+    Args:
+        policy: the module to follow; it is deep-copied, the copy never requires grad.
+        decay: ``alpha`` in ``[0, 1]``; the copy lags ``1 / (1 - alpha)`` updates on average.
+    """
+
+    def __init__(self, policy: nn.Module, decay: float = 0.995) -> None:
+        super().__init__()
+        if not (0.0 <= decay <= 1.0):
+            raise ValueError(f"EMAPolicy: decay must be in [0, 1], got {decay}")
+        self.decay = float(decay)
+        self.policy = copy.deepcopy(policy).requires_grad_(False)
+
+    @torch.no_grad()
+    def update(self, policy: nn.Module) -> None:
+        """Move every lagged parameter towards ``policy``'s; buffers are copied.
+
+        Raises ``ValueError`` (before changing anything) when ``policy``'s parameter or buffer
+        names or shapes differ from the lagged copy's.
+        """
+        params = _matched("parameter", self.policy.named_parameters(), policy.named_parameters())
+        buffers = _matched("buffer", self.policy.named_buffers(), policy.named_buffers())
+        for old, new in params:
+            old.lerp_(new, 1.0 - self.decay)
+        for old, new in buffers:
+            old.copy_(new)
+
+    @torch.no_grad()
+    def forward(self, context: Tensor) -> Gaussian:
+        """The lagged policy's distribution for ``context`` ``(B, context_dim)``, no grad."""
+        return self.policy(context)
+
+
+def _matched(kind: str, lagged, current) -> list[tuple[Tensor, Tensor]]:
+    """Pairs ``(lagged, current)`` of same-named tensors; ``ValueError`` if they do not match."""
+    lagged, current = dict(lagged), dict(current)
+    if lagged.keys() != current.keys():
+        raise ValueError(
+            f"EMAPolicy.update: {kind} names differ from the lagged copy's: "
+            f"{sorted(lagged.keys() ^ current.keys())}"
+        )
+    for name, old in lagged.items():
+        if old.shape != current[name].shape:
+            raise ValueError(
+                f"EMAPolicy.update: {kind} {name!r} has shape {tuple(current[name].shape)}, "
+                f"the lagged copy's is {tuple(old.shape)}"
+            )
+    return [(old, current[name]) for name, old in lagged.items()]
+
+
+class NumpyPolicy:
+    """A torch ``act(contexts (B, d_c) float32) -> weights (B, d)`` as a NumPy function.
+
+    ``policy(context)`` takes ``(d_c,)`` or ``(B, d_c)`` (any real dtype) and returns float64
+    MP weights of the same leading shape, computed without grad. Every place that hands MP
+    weights to an env (collection, evaluation, deployment) goes through it.
+    """
+
+    def __init__(self, act: Callable[[Tensor], Tensor]) -> None:
+        self.act = act
+
+    def __call__(self, context) -> np.ndarray:
+        context = np.asarray(context, dtype=np.float32)
+        single = context.ndim == 1
+        with torch.no_grad():
+            weights = self.act(torch.from_numpy(np.atleast_2d(context)))
+        weights = weights.double().numpy()
+        return weights[0] if single else weights

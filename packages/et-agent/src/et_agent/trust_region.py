@@ -25,20 +25,18 @@ For the means (all three): ``mu~ = mu_o + sqrt(eps_mu / m) (mu - mu_o)`` when th
 ``X~ = (X + eta X_o) / (1 + eta)``, ``eta = sqrt(part / eps) - 1``, divides the covariance part
 by ``(1 + eta)^2`` and so lands exactly on the bound too.
 
-``trust_region_loss`` is ``beta * d(p || stop_grad(projected))`` in the projection's distance,
-and ``EMAPolicy`` the lagged policy ``theta_old <- alpha theta_old + (1 - alpha) theta``
-(paper Eq. 5) that serves as ``old``.
+``trust_region_loss`` is ``beta * d(p || stop_grad(projected))`` in the projection's distance.
+The ``old`` policy of the Episode Transformer is ``et_agent.policy.EMAPolicy``.
 """
 
 from __future__ import annotations
 
-import copy
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, fields
 
 import torch
-from torch import Tensor, nn
+from torch import Tensor
 from torch.autograd.function import once_differentiable
 
 from et_agent.gaussian import Gaussian
@@ -176,61 +174,6 @@ def projection_stats(
         cov_before=cov_before.mean(),
         cov_after=cov_after.mean(),
     )
-
-
-class EMAPolicy(nn.Module):
-    """Lagged copy of a policy, ``theta_old <- alpha theta_old + (1 - alpha) theta`` (Eq. 5).
-
-    Calling it returns the lagged policy's distribution without grad. Its state_dict holds the
-    lagged parameters (checkpoint it with the trainer).
-
-    Args:
-        policy: the module to follow; it is deep-copied, the copy never requires grad.
-        decay: ``alpha`` in ``[0, 1]``; the copy lags ``1 / (1 - alpha)`` updates on average.
-    """
-
-    def __init__(self, policy: nn.Module, decay: float = 0.995) -> None:
-        super().__init__()
-        if not (0.0 <= decay <= 1.0):
-            raise ValueError(f"EMAPolicy: decay must be in [0, 1], got {decay}")
-        self.decay = float(decay)
-        self.policy = copy.deepcopy(policy).requires_grad_(False)
-
-    @torch.no_grad()
-    def update(self, policy: nn.Module) -> None:
-        """Move every lagged parameter towards ``policy``'s; buffers are copied.
-
-        Raises ``ValueError`` (before changing anything) when ``policy``'s parameter or buffer
-        names or shapes differ from the lagged copy's.
-        """
-        params = _matched("parameter", self.policy.named_parameters(), policy.named_parameters())
-        buffers = _matched("buffer", self.policy.named_buffers(), policy.named_buffers())
-        for old, new in params:
-            old.lerp_(new, 1.0 - self.decay)
-        for old, new in buffers:
-            old.copy_(new)
-
-    @torch.no_grad()
-    def forward(self, context: Tensor) -> Gaussian:
-        """The lagged policy's distribution for ``context`` ``(B, context_dim)``, no grad."""
-        return self.policy(context)
-
-
-def _matched(kind: str, lagged, current) -> list[tuple[Tensor, Tensor]]:
-    """Pairs ``(lagged, current)`` of same-named tensors; ``ValueError`` if they do not match."""
-    lagged, current = dict(lagged), dict(current)
-    if lagged.keys() != current.keys():
-        raise ValueError(
-            f"EMAPolicy.update: {kind} names differ from the lagged copy's: "
-            f"{sorted(lagged.keys() ^ current.keys())}"
-        )
-    for name, old in lagged.items():
-        if old.shape != current[name].shape:
-            raise ValueError(
-                f"EMAPolicy.update: {kind} {name!r} has shape {tuple(current[name].shape)}, "
-                f"the lagged copy's is {tuple(old.shape)}"
-            )
-    return [(old, current[name]) for name, old in lagged.items()]
 
 
 # ---------------------------------------------------------------------------------------------

@@ -36,7 +36,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-_ACTIVATIONS = {"relu": nn.ReLU, "gelu": nn.GELU}
+from et_agent.modules import ACTIVATIONS, Normaliser, mlp
 
 
 @dataclass(frozen=True)
@@ -82,9 +82,9 @@ class WorldModelConfig:
             )
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"WorldModelConfig.dropout must be in [0, 1), got {self.dropout!r}")
-        if self.activation not in _ACTIVATIONS:
+        if self.activation not in ACTIVATIONS:
             raise ValueError(
-                f"WorldModelConfig.activation must be one of {sorted(_ACTIVATIONS)}, "
+                f"WorldModelConfig.activation must be one of {sorted(ACTIVATIONS)}, "
                 f"got {self.activation!r}"
             )
         if not self.state_loss_weight >= 0.0:
@@ -129,56 +129,6 @@ class ModelLoss(NamedTuple):
     states: Tensor
 
 
-class Normaliser(nn.Module):
-    """Per-feature standardisation ``y = (x - mean) / std``, statistics kept as buffers.
-
-    Until :meth:`fit` is called it is the identity (mean 0, std 1). Features whose fitted std
-    is at most ``eps`` (constant in the data) get std 1, so they are only shifted.
-
-    Args:
-        shape: feature shape; ``()`` for a scalar such as the return.
-        eps: std threshold, in the data's units.
-    """
-
-    def __init__(self, shape: tuple[int, ...] = (), eps: float = 1e-6) -> None:
-        super().__init__()
-        self.shape = tuple(shape)
-        self.eps = eps
-        self.register_buffer("mean", torch.zeros(self.shape))
-        self.register_buffer("std", torch.ones(self.shape))
-
-    def _check(self, x: Tensor, what: str) -> None:
-        n = len(self.shape)
-        if x.dim() < n or tuple(x.shape[x.dim() - n :]) != self.shape:
-            raise ValueError(
-                f"Normaliser: {what} must have shape (..., {', '.join(map(str, self.shape))}), "
-                f"got {tuple(x.shape)}"
-            )
-
-    @torch.no_grad()
-    def fit(self, data: Tensor) -> Normaliser:
-        """Set mean and std from ``data`` ``(N, ..., *shape)``, pooling all leading dims."""
-        self._check(data, "data")
-        flat = data.reshape(-1, *self.shape)
-        if flat.shape[0] == 0 or data.dim() == len(self.shape):
-            raise ValueError(f"Normaliser: data needs at least one sample, got {tuple(data.shape)}")
-        if not torch.isfinite(flat).all():
-            raise ValueError("Normaliser: data contains NaN or inf")
-        mean = flat.mean(0)
-        std = flat.std(0, correction=0)
-        self.mean.copy_(mean)
-        self.std.copy_(torch.where(std > self.eps, std, torch.ones_like(std)))
-        return self
-
-    def forward(self, x: Tensor) -> Tensor:
-        """Normalise ``x`` of shape ``(..., *shape)``."""
-        return (x - self.mean) / self.std
-
-    def inverse(self, y: Tensor) -> Tensor:
-        """Map normalised ``y`` of shape ``(..., *shape)`` back to data units."""
-        return y * self.std + self.mean
-
-
 def patch_time(x: Tensor, k: int) -> Tensor:
     """Group ``k`` consecutive steps per token: ``(B, T, d) -> (B, ceil(T / k), k * d)``.
 
@@ -219,7 +169,7 @@ class EncoderBlock(nn.Module):
         self.linear2 = nn.Linear(config.dim_feedforward, d)
         self.norm1 = nn.LayerNorm(d)
         self.norm2 = nn.LayerNorm(d)
-        self.activation = _ACTIVATIONS[config.activation]()
+        self.activation = ACTIVATIONS[config.activation]()
         self.drop = nn.Dropout(config.dropout)
 
     def forward(self, x: Tensor) -> Tensor:
@@ -232,12 +182,6 @@ class EncoderBlock(nn.Module):
         x = self.norm1(x + self.drop(self.out_proj(attn.transpose(1, 2).reshape(batch, length, d))))
         ff = self.linear2(self.drop(self.activation(self.linear1(x))))
         return self.norm2(x + self.drop(ff))
-
-
-def _mlp(d_in: int, d_hidden: int, d_out: int, activation: str) -> nn.Sequential:
-    return nn.Sequential(
-        nn.Linear(d_in, d_hidden), _ACTIVATIONS[activation](), nn.Linear(d_hidden, d_out)
-    )
 
 
 class WorldModel(nn.Module):
@@ -287,11 +231,11 @@ class WorldModel(nn.Module):
         self.pos_embedding = nn.Parameter(torch.randn(self.n_patches, d) * 0.02)
         self.input_norm = nn.LayerNorm(d)
         self.blocks = nn.ModuleList(EncoderBlock(config) for _ in range(config.n_blocks))
-        self.return_token_head = _mlp(d, d, 1, config.activation)
+        self.return_token_head = mlp(d, (d,), 1, config.activation)
         self.return_over_tokens = nn.Linear(self.n_tokens, 1)
         if config.predict_states:
             self.state_norm = Normaliser((state_dim,))
-            self.state_head = _mlp(d, d, k * state_dim, config.activation)
+            self.state_head = mlp(d, (d,), k * state_dim, config.activation)
 
     # -- input checks ---------------------------------------------------------------------
 
@@ -386,14 +330,16 @@ class WorldModel(nn.Module):
         self._check_batch(context, desired, None, None)
         return self._predict(context, desired, self.config.predict_states)
 
-    def predict_return(self, context: Tensor, desired: Tensor) -> Tensor:
-        """``R_hat`` ``(B,)`` in return units; differentiable w.r.t. ``context`` and ``desired``.
+    def predict_return(self, context: Tensor, desired: Tensor, normalised: bool = False) -> Tensor:
+        """``R_hat`` ``(B,)`` in return units (``normalised=True``: in the model's normalised
+        units, as the policy update uses it); differentiable w.r.t. ``context`` and ``desired``.
 
         Skips the state head. For the policy update, ``self.requires_grad_(False)`` avoids
         computing the (unused) parameter gradients.
         """
         self._check_batch(context, desired, None, None)
-        return self.return_norm.inverse(self._predict(context, desired, False).returns)
+        returns = self._predict(context, desired, False).returns
+        return returns if normalised else self.return_norm.inverse(returns)
 
     def loss(self, batch: ModelBatch) -> ModelLoss:
         """Model loss of Eq. 4 in normalised units, smooth L1 with ``beta = 1``.

@@ -1,0 +1,216 @@
+"""The loop every agent of the package trains in: collect episodes, update, report.
+
+Three pieces, each usable alone:
+
+- :class:`Collector` runs episodes of one episodic env (one action = one MP weight vector =
+  one whole episode) with the weights a NumPy policy chooses, and counts env transitions;
+- :class:`StatsLog` averages the per-update statistics an agent returns, row by row;
+- :class:`Loop` drives an :class:`Agent`: once :meth:`Agent.start`, then
+  :meth:`Agent.train_iteration` until told to stop, calling back after every iteration (where
+  the shell evaluates, logs and checkpoints).
+
+The shells are ``et_agent.train.train`` (``et-train``: its own ``progress.csv`` and
+``checkpoint.pt``) and the benchmark harness's methods (``benchmarks.methods.et`` and
+``bb_trpl``: the harness's ``Recorder``). The loop knows nothing of files or schedules.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import gymnasium
+import numpy as np
+from torch import Tensor
+
+#: One update's statistics, e.g. ``{"model_loss": 0.3, "grad_norm": 1.2}``.
+Stats = dict[str, float]
+
+
+@dataclass(frozen=True)
+class Episodes:
+    """``N`` collected episodes.
+
+    Attributes:
+        contexts: ``(N, d_c)`` float64, the observations the env reset to.
+        weights: ``(N, d)`` float64, the MP weights executed.
+        returns: ``(N,)`` float64 episode returns.
+        infos: the ``info`` dict of each episode's (single) step.
+    """
+
+    contexts: np.ndarray
+    weights: np.ndarray
+    returns: np.ndarray
+    infos: list[dict[str, Any]] = field(repr=False)
+
+
+class Collector:
+    """Runs episodes of an episodic env and counts the env transitions they used.
+
+    Args:
+        env: an env whose ``step`` runs a whole episode (``et_envs``' episodic ids).
+        seed: seeds the env's context sampling (first reset); ``None`` leaves it as it is.
+    """
+
+    def __init__(self, env: gymnasium.Env, seed: int | None = None) -> None:
+        self.env = env
+        self.env_steps = 0
+        if seed is not None:
+            env.reset(seed=seed)
+
+    def collect(
+        self, act: Callable[[np.ndarray], np.ndarray], n: int, *, seed: int | None = None
+    ) -> Episodes:
+        """``n`` episodes with weights ``act(context (d_c,)) -> (d,)``.
+
+        ``seed`` reseeds the env on the first reset. The env-step count grows by each
+        episode's ``info["n_steps"]`` (1 when the env does not report it).
+
+        Raises:
+            RuntimeError: the env did not end its episode after one step.
+        """
+        contexts, weights, returns, infos = [], [], [], []
+        for episode in range(n):
+            context, _ = self.env.reset(seed=seed if episode == 0 else None)
+            w = act(context)
+            _, episode_return, terminated, truncated, info = self.env.step(w)
+            if not (terminated or truncated):
+                raise RuntimeError(
+                    f"Collector: env {self.env} did not end its episode after one step; it "
+                    "needs an episodic env (one action = one whole episode)"
+                )
+            self.env_steps += int(info.get("n_steps", 1))
+            contexts.append(context)
+            weights.append(w)
+            returns.append(float(episode_return))
+            infos.append(info)
+        return Episodes(
+            np.asarray(contexts, dtype=np.float64),
+            np.asarray(weights, dtype=np.float64),
+            np.asarray(returns, dtype=np.float64),
+            infos,
+        )
+
+    def state_dict(self) -> dict[str, Any]:
+        """The env-step count and the env's generator (JSON), for exact resumption."""
+        return {
+            "env_steps": self.env_steps,
+            "env_generator": json.dumps(self.env.unwrapped.np_random.bit_generator.state),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.env_steps = int(state["env_steps"])
+        self.env.unwrapped.np_random.bit_generator.state = json.loads(state["env_generator"])
+
+
+class StatsLog:
+    """Running lists of statistics; :meth:`means` averages (and clears) them for one row."""
+
+    def __init__(self) -> None:
+        self._values: dict[str, list[float]] = {}
+
+    def record(self, stats: Stats) -> None:
+        for key, value in stats.items():
+            self._values.setdefault(key, []).append(value)
+
+    def means(self) -> Stats:
+        """The mean of each statistic since the last call (in first-recorded order)."""
+        means = {key: float(np.mean(values)) for key, values in self._values.items()}
+        self._values = {}
+        return means
+
+    def state_dict(self) -> str:
+        return json.dumps(self._values)
+
+    def load_state_dict(self, state: str) -> None:
+        self._values = json.loads(state)
+
+
+class Agent(Protocol):
+    """What :class:`Loop` drives (``EpisodeTransformer``, ``BBTRPL``)."""
+
+    def act(self, context: Tensor, deterministic: bool = False) -> Tensor:
+        """MP weights ``(B, d)`` for contexts ``(B, d_c)``; the mean if ``deterministic``."""
+        ...
+
+    def start(self, collector: Collector) -> list[Stats]:
+        """What happens once before the first iteration; per-update statistics."""
+        ...
+
+    def train_iteration(self, collector: Collector) -> list[Stats]:
+        """One iteration (collection and updates); per-update statistics."""
+        ...
+
+    def state_dict(self) -> dict[str, Any]: ...
+
+    def load_state_dict(self, state: dict[str, Any]) -> None: ...
+
+
+class Loop:
+    """Drives ``agent`` with ``collector``; its state is the iteration count and the stats log.
+
+    Attributes:
+        iteration: iterations completed.
+        started: :meth:`Agent.start` has run.
+    """
+
+    def __init__(self, agent: Agent, collector: Collector) -> None:
+        self.agent = agent
+        self.collector = collector
+        self.log = StatsLog()
+        self.iteration = 0
+        self.started = False
+
+    def run(
+        self,
+        until: Callable[[Loop], bool],
+        after_iteration: Callable[[Loop], None] = lambda loop: None,
+        after_start: Callable[[Loop], None] = lambda loop: None,
+    ) -> None:
+        """Start the agent if it has not started, then iterate until ``until(self)``.
+
+        ``after_start`` / ``after_iteration`` are the shell's hooks (evaluate, log, checkpoint);
+        they may raise to stop the run.
+        """
+        if not self.started:
+            for stats in self.agent.start(self.collector):
+                self.log.record(stats)
+            self.started = True
+            after_start(self)
+        while not until(self):
+            for stats in self.agent.train_iteration(self.collector):
+                self.log.record(stats)
+            self.iteration += 1
+            after_iteration(self)
+
+    def state_dict(self) -> dict[str, Any]:
+        """Agent, collector and loop state in one flat dict (checkpoint it whole)."""
+        return {
+            **self.agent.state_dict(),
+            **self.collector.state_dict(),
+            "iteration": self.iteration,
+            "started": self.started,
+            "running": self.log.state_dict(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.agent.load_state_dict(state)
+        self.collector.load_state_dict(state)
+        self.iteration = int(state["iteration"])
+        self.started = bool(state["started"])
+        self.log.load_state_dict(state["running"])
+
+
+def finite_stats(stats: Stats, where: str) -> Stats:
+    """``stats`` unchanged, or :class:`TrainingDiverged` if a ``*loss`` value is NaN or inf."""
+    for key, value in stats.items():
+        if key.endswith("loss") and not math.isfinite(value):
+            raise TrainingDiverged(f"{key} is {value} in {where}")
+    return stats
+
+
+class TrainingDiverged(RuntimeError):
+    """A loss became NaN or inf; the last good checkpoint is kept."""

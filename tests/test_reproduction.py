@@ -1,0 +1,407 @@
+"""The refactored agent reproduces the numbers of the code before it, bitwise.
+
+Reference rows were produced by commit f7fb81d (before the agent / loop split) with
+the runs below (, ``torch.set_num_threads(1)``,
+CPU, torch 2.13.0) and are stored here as literals: the first study's configs (Table 1 preset
+for ``et``, the BB-TRPL defaults for ``bb-trpl``) on short budgets, through the harness's
+``Method.run``; the bb-trpl Reacher5d-sparse run is the study's own first two rows
+(benchmarks/results/2026-12-12-first-study/Reacher5d-sparse/bb-trpl/seed0/progress.csv).
+
+The one intended change: the policy update now takes the model's normalised return directly
+instead of de-normalising and re-normalising it. On the paper's update (reparameterised,
+trust region) every evaluation and every model statistic is unchanged bitwise; the logged
+``policy_loss`` / ``predicted_return`` (forward values) differ by float32 rounding (< 1e-6
+relative), which is what the et-train comparison allows for those two columns only.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+
+import pytest
+import torch
+
+from benchmarks.methods import get_method
+from benchmarks.spec import RunSpec
+from et_agent.config import preset
+from et_agent.train import train
+
+NAN = math.nan
+
+ET_REACHER = (
+    ("env_steps", "eval_return", "eval_success", "eval_unstable", "eval_distance"),
+    (
+        (0.0, -140.0747017538011, NAN, 0.0, 0.6998156571169127),
+        (1600.0, -139.66453970078416, NAN, 0.0, 0.6977595140371231),
+        (2000.0, -139.29733443552377, NAN, 0.0, 0.6959187121917335),
+        (2400.0, -138.98806195655595, NAN, 0.0, 0.6943680919451365),
+    ),
+)
+
+ET_BOXPUSH = (
+    (
+        "env_steps",
+        "eval_return",
+        "eval_success",
+        "eval_unstable",
+        "eval_position_distance",
+        "eval_rotation_distance",
+    ),
+    (
+        (0.0, -265.8283523109012, 0.0, 0.0, 0.5798067063537007, 1.4268003556807862),
+        (600.0, -267.43869083605193, 0.0, 0.0, 0.579805744964381, 1.4268177067763124),
+        (800.0, -266.78462222021335, 0.0, 0.0, 0.5798038383702988, 1.426830432660248),
+        (1000.0, -267.6729410102936, 0.0, 0.0, 0.5798027688735743, 1.4268385544570308),
+    ),
+)
+
+BB_TRPL_REACHER = (
+    ("env_steps", "eval_return", "eval_success", "eval_unstable", "eval_distance"),
+    (
+        (0.0, -118.63831602958916, NAN, 0.0, 0.5921038342133045),
+        (30400.0, -101.75610612576016, NAN, 0.0, 0.5067207764310168),
+    ),
+)
+
+BB_TRPL_BOXPUSH = (
+    (
+        "env_steps",
+        "eval_return",
+        "eval_success",
+        "eval_unstable",
+        "eval_position_distance",
+        "eval_rotation_distance",
+    ),
+    (
+        (0.0, -271.9148606319403, 0.0, 0.0, 0.579807176729269, 1.4268095191729873),
+        (7600.0, -288.034292952762, 0.0, 0.0, 0.5801290664834058, 1.4246783353634578),
+    ),
+)
+
+ET_TRAIN_REACHER_DENSE = (
+    (
+        "iteration",
+        "episodes",
+        "env_steps",
+        "eval_return",
+        "eval_success",
+        "eval_distance",
+        "eval_action_cost",
+        "eval_velocity_cost",
+        "eval_unstable",
+        "model_loss",
+        "model_return_loss",
+        "model_state_loss",
+        "model_grad_norm",
+        "policy_loss",
+        "entropy",
+        "predicted_return",
+        "tr_loss_mean",
+        "tr_loss_cov",
+        "mean_projected",
+        "cov_projected",
+        "mean_before",
+        "mean_after",
+        "cov_before",
+        "cov_after",
+    ),
+    (
+        (
+            0.0,
+            0.0,
+            0.0,
+            -135.86754505853727,
+            NAN,
+            0.6936568297764343,
+            6.998695181263671e-07,
+            0.011059551729493694,
+            0.0,
+            None,
+            None,
+            None,
+            None,
+            None,
+            None,
+            None,
+            None,
+            None,
+            None,
+            None,
+            None,
+            None,
+            None,
+            None,
+        ),
+        (
+            1.0,
+            7.0,
+            1400.0,
+            -135.78076952115742,
+            NAN,
+            0.6930680958636226,
+            7.132246629256109e-07,
+            0.011294216925455089,
+            0.0,
+            0.8496931076049805,
+            0.4118011176586151,
+            0.4378920018672943,
+            NAN,
+            0.04501395858824253,
+            35.473371505737305,
+            -0.04501395858824253,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            1.4185655205165053e-05,
+            1.4185655205165053e-05,
+            4.947172130236612e-08,
+            4.947172130236612e-08,
+        ),
+        (
+            2.0,
+            8.0,
+            1600.0,
+            -135.67319001613333,
+            NAN,
+            0.6924326327653609,
+            7.452314739443431e-07,
+            0.011824609314467672,
+            0.0,
+            0.7329996228218079,
+            0.26880505681037903,
+            0.46419456601142883,
+            NAN,
+            0.024516252800822258,
+            35.47310829162598,
+            -0.024516252800822258,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0001669873461712004,
+            0.0001669873461712004,
+            4.300956451718343e-07,
+            4.300956451718343e-07,
+        ),
+        (
+            3.0,
+            9.0,
+            1800.0,
+            -135.56865941934976,
+            NAN,
+            0.6917957643233706,
+            7.781158874581488e-07,
+            0.012370894627827343,
+            0.0,
+            0.7146110534667969,
+            0.3075770437717438,
+            0.4070340245962143,
+            NAN,
+            -0.02726075891405344,
+            35.472755432128906,
+            0.02726075891405344,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0005265146876999108,
+            0.0005265146876999108,
+            1.111988151740898e-06,
+            1.111988151740898e-06,
+        ),
+        (
+            4.0,
+            10.0,
+            2000.0,
+            -135.45255051906238,
+            NAN,
+            0.6910831916238427,
+            8.110369120692124e-07,
+            0.012915386089246476,
+            0.0,
+            0.8088093101978302,
+            0.32471470534801483,
+            0.4840945899486542,
+            NAN,
+            -0.08881648257374763,
+            35.47232627868652,
+            0.08881648257374763,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0010754839268243721,
+            0.0010754839268243721,
+            2.1331985301413034e-06,
+            2.1331985301413034e-06,
+        ),
+        (
+            5.0,
+            11.0,
+            2200.0,
+            -135.3228410424876,
+            NAN,
+            0.6902887865534914,
+            8.418683518086278e-07,
+            0.013427481625155696,
+            0.0,
+            0.7483669221401215,
+            0.27571670711040497,
+            0.4726502150297165,
+            NAN,
+            -0.03327544964849949,
+            35.47195243835449,
+            0.03327544964849949,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0018682305248208747,
+            0.0018682305248208747,
+            3.288604070003645e-06,
+            3.288604070003645e-06,
+        ),
+        (
+            6.0,
+            12.0,
+            2400.0,
+            -135.17520119516618,
+            NAN,
+            0.6894150108755075,
+            8.732813228883353e-07,
+            0.013948698797180453,
+            0.0,
+            0.686221718788147,
+            0.21380328387022018,
+            0.4724184274673462,
+            NAN,
+            -0.10020922496914864,
+            35.471622467041016,
+            0.10020922496914864,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0027876921493609546,
+            0.0027876921493609546,
+            4.573903198284959e-06,
+            4.573903198284959e-06,
+        ),
+    ),
+)
+
+
+SPECS = {
+    "et-reacher": (
+        RunSpec(
+            method="et",
+            task="Reacher5d-sparse",
+            seed=0,
+            env_steps=2400,
+            eval_every=400,
+            eval_episodes=2,
+            overrides=(("n_seed", 6), ("n_pretrain", 3), ("n_updates", 2), ("batch_size", 16)),
+        ),
+        ET_REACHER,
+    ),
+    "et-boxpush": (
+        RunSpec(
+            method="et",
+            task="BoxPush-sparse",
+            seed=1,
+            env_steps=1000,
+            eval_every=200,
+            eval_episodes=2,
+            overrides=(("n_seed", 4), ("n_pretrain", 2), ("n_updates", 2), ("batch_size", 8)),
+        ),
+        ET_BOXPUSH,
+    ),
+    "bb-trpl-reacher": (
+        RunSpec(
+            method="bb-trpl",
+            task="Reacher5d-sparse",
+            seed=0,
+            env_steps=30400,
+            eval_every=20000,
+            eval_episodes=10,
+        ),
+        BB_TRPL_REACHER,
+    ),
+    "bb-trpl-boxpush": (
+        RunSpec(
+            method="bb-trpl",
+            task="BoxPush-sparse",
+            seed=2,
+            env_steps=7600,
+            eval_every=7600,
+            eval_episodes=2,
+            overrides=(("episodes_per_iteration", 38),),
+        ),
+        BB_TRPL_BOXPUSH,
+    ),
+}
+
+
+def read_rows(path) -> list[dict[str, float | None]]:
+    with path.open() as file:
+        return [
+            {k: float(v) if v != "" else None for k, v in row.items() if k != "wall_s"}
+            for row in csv.DictReader(file)
+        ]
+
+
+def as_table(rows: list[dict]) -> tuple:
+    columns = tuple(rows[0])
+    return columns, tuple(tuple(row[c] for c in columns) for row in rows)
+
+
+def same(a, b) -> bool:
+    """Bitwise float equality, NaN equal to NaN."""
+    return a == b or (a is not None and b is not None and math.isnan(a) and math.isnan(b))
+
+
+@pytest.fixture
+def one_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.mark.parametrize("case", sorted(SPECS))
+def test_harness_rows_equal_those_before_the_split(case, tmp_path, one_thread):
+    spec, (columns, expected) = SPECS[case]
+    get_method(spec.method).run(spec, tmp_path)
+    got_columns, got = as_table(read_rows(tmp_path / "progress.csv"))
+    assert got_columns == columns
+    assert len(got) == len(expected)
+    for row, reference in zip(got, expected, strict=True):
+        assert all(same(a, b) for a, b in zip(row, reference, strict=True)), (row, reference)
+
+
+def test_et_train_rows_equal_those_before_the_split(tmp_path, one_thread):
+    config = preset(
+        "ET/Reacher5d-dense-episodic-v0",
+        seed=3,
+        env_steps=2400,
+        n_seed=6,
+        n_pretrain=3,
+        n_updates=2,
+        batch_size=16,
+        eval_every=1,
+        eval_episodes=2,
+        threads=1,
+    )
+    train(config, tmp_path, progress=False)
+    got_columns, got = as_table(read_rows(tmp_path / "progress.csv"))
+    columns, expected = ET_TRAIN_REACHER_DENSE
+    assert got_columns == columns
+    rounding_only = {columns.index("policy_loss"), columns.index("predicted_return")}
+    for row, reference in zip(got, expected, strict=True):
+        for i, (a, b) in enumerate(zip(row, reference, strict=True)):
+            if i in rounding_only and a is not None:
+                assert a == pytest.approx(b, rel=1e-6, abs=1e-9), columns[i]
+            else:
+                assert same(a, b), (columns[i], a, b)
