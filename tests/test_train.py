@@ -364,9 +364,11 @@ def test_cli_train_then_eval_with_video(tmp_path, capsys):
     assert (tmp_path / "ep.gif").stat().st_size > 0
 
 
-def test_cli_unknown_task_lists_ids():
-    with pytest.raises(SystemExit, match="episodic ids"):
+def test_cli_unknown_task_lists_ids(capsys):
+    with pytest.raises(SystemExit) as exit_info:
         train_main(["--task", "ET/Nope-v0"])
+    assert exit_info.value.code == 2
+    assert "episodic ids" in capsys.readouterr().err
 
 
 def test_gaussian_helpers_used_by_the_trainer_are_consistent():

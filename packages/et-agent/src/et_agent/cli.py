@@ -2,7 +2,8 @@
 
 ``et-train --task ET/BoxPush-sparse-episodic-v0 --seed 1 --env-steps 200000 --out runs/box``
 starts from the task's Table 1 preset; every other config field is a flag
-(``et-train --task ... --help`` lists them with the preset's values).
+(``et-train --task ... --help`` lists them with the preset's values). Errors in the options, the
+config or the run's checkpoint print one line (``et-train: error: ...``) and exit with status 2.
 """
 
 from __future__ import annotations
@@ -13,11 +14,12 @@ import math
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, NoReturn
 
 import tyro
 
-from et_agent.config import TrainConfig, preset
+from et_agent.checkpoint import CheckpointError
+from et_agent.config import ConfigError, TrainConfig, preset
 
 DEFAULT_TASK = "ET/Reacher5d-sparse-episodic-v0"
 
@@ -34,6 +36,12 @@ class TrainArgs:
     stop_after: int | None = None
     """return after this many iterations (checkpointed); resume later with --resume"""
 
+    def __post_init__(self) -> None:
+        if self.stop_after is not None and (
+            isinstance(self.stop_after, bool) or self.stop_after < 1
+        ):
+            raise ValueError(f"--stop-after must be a positive integer, got {self.stop_after!r}")
+
 
 def _task_from_argv(argv: list[str]) -> str:
     parser = argparse.ArgumentParser(add_help=False)
@@ -42,18 +50,34 @@ def _task_from_argv(argv: list[str]) -> str:
     return known.task
 
 
-def train_main(argv: list[str] | None = None) -> None:
-    """Entry point of ``et-train``."""
-    argv = sys.argv[1:] if argv is None else argv
-    task = _task_from_argv(argv)
-    try:
-        default = TrainArgs(config=preset(task))
-    except ValueError as error:
-        raise SystemExit(f"et-train: {error}") from None
-    args = tyro.cli(TrainArgs, args=argv, default=default, prog="et-train")
-    from et_agent.train import train  # heavy imports after argument parsing
+def fail(prog: str, error: Exception) -> NoReturn:
+    """Print ``prog: error: <message>`` (one line, no traceback) and exit with status 2."""
+    message = " ".join(str(error).split())
+    print(f"{prog}: error: {message}", file=sys.stderr)
+    raise SystemExit(2)
 
-    summary = train(args.config, args.out, resume=args.resume, stop_after=args.stop_after)
+
+def train_main(argv: list[str] | None = None) -> None:
+    """Entry point of ``et-train``.
+
+    Bad options, configs and checkpoints end with one line on stderr and exit status 2 (as
+    tyro's own parsing errors do); a diverged run with status 1.
+    """
+    argv = sys.argv[1:] if argv is None else argv
+    try:
+        default = TrainArgs(config=preset(_task_from_argv(argv)))
+        args = tyro.cli(TrainArgs, args=argv, default=default, prog="et-train")
+    except ValueError as error:  # only configs are built here
+        fail("et-train", error)
+    from et_agent.train import TrainingDiverged, train  # heavy imports after parsing
+
+    try:
+        summary = train(args.config, args.out, resume=args.resume, stop_after=args.stop_after)
+    except (CheckpointError, ConfigError) as error:
+        fail("et-train", error)
+    except TrainingDiverged as error:
+        print(f"et-train: {error}", file=sys.stderr)
+        raise SystemExit(1) from None
     print(format_summary(summary, args.out))
 
 
@@ -86,17 +110,31 @@ class EvalArgs:
     video_every: int = 2
     """render every this many control steps"""
 
+    def __post_init__(self) -> None:
+        for name in ("episodes", "video_every"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(
+                    f"--{name.replace('_', '-')} must be a positive integer, got {value!r}"
+                )
+
 
 def eval_main(argv: list[str] | None = None) -> None:
     """Entry point of ``et-eval``."""
-    args = tyro.cli(EvalArgs, args=argv, prog="et-eval")
+    try:
+        args = tyro.cli(EvalArgs, args=argv, prog="et-eval")
+    except ValueError as error:
+        fail("et-eval", error)
     import gymnasium
 
     import et_envs  # noqa: F401 - registers the ids
     from et_agent.deploy import load_policy
     from et_envs.evaluation import evaluate_episodic, evaluation_contexts
 
-    policy = load_policy(args.policy)
+    try:
+        policy = load_policy(args.policy)
+    except (FileNotFoundError, ValueError) as error:
+        fail("et-eval", error)
     contexts = evaluation_contexts(policy.task, args.episodes)
     result = evaluate_episodic(gymnasium.make(policy.task), policy, contexts)
     print(json.dumps({"task": policy.task, "episodes": args.episodes, **result}, indent=2))

@@ -9,15 +9,17 @@ have the defaults documented below.
 from __future__ import annotations
 
 import dataclasses
+import math
 import typing
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 from et_agent.policy import PolicyConfig
 from et_agent.trust_region import TrustRegionConfig
 from et_agent.world_model import WorldModelConfig
 
-POLICY_UPDATES = ("backprop", "reinforce")
+PolicyUpdate = Literal["backprop", "reinforce"]
+POLICY_UPDATES: tuple[str, ...] = typing.get_args(PolicyUpdate)
 
 #: Default desired-trajectory steps per token; k = 1 is the paper. Chosen from the
 #: benchmarks/perf_agent.py measurement quoted in the README ("Time patching").
@@ -70,7 +72,7 @@ class TrainConfig:
     trust_region: TrustRegionConfig = field(default_factory=TrustRegionConfig)
     use_trust_region: bool = True
     entropy_bonus: float = 1e-3
-    policy_update: str = "backprop"
+    policy_update: PolicyUpdate = "backprop"
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     model: WorldModelConfig = field(
         default_factory=lambda: WorldModelConfig(time_patch=DEFAULT_TIME_PATCH)
@@ -94,23 +96,58 @@ class TrainConfig:
             "threads",
         )
         for name in positive:
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise ValueError(f"TrainConfig.{name} must be a positive int, got {value!r}")
-        if not isinstance(self.n_pretrain, int) or self.n_pretrain < 0:
-            raise ValueError(f"TrainConfig.n_pretrain must be an int >= 0, got {self.n_pretrain!r}")
+            _check_int(name, getattr(self, name), 1)
+        for name in ("seed", "n_pretrain"):
+            _check_int(name, getattr(self, name), 0)
         for name in ("model_lr", "policy_lr"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"TrainConfig.{name} must be > 0, got {getattr(self, name)!r}")
-        if not 0.0 <= self.ema_decay <= 1.0:
-            raise ValueError(f"TrainConfig.ema_decay must be in [0, 1], got {self.ema_decay!r}")
+            value = getattr(self, name)
+            if not (_is_real(value) and math.isfinite(value) and value > 0):
+                raise ConfigError(f"TrainConfig.{name} must be finite and > 0, got {value!r}")
+        if not (_is_real(self.ema_decay) and 0.0 <= self.ema_decay <= 1.0):
+            raise ConfigError(f"TrainConfig.ema_decay must be in [0, 1], got {self.ema_decay!r}")
+        if not (
+            _is_real(self.entropy_bonus)
+            and math.isfinite(self.entropy_bonus)
+            and self.entropy_bonus >= 0
+        ):
+            raise ConfigError(
+                f"TrainConfig.entropy_bonus must be finite and >= 0, got {self.entropy_bonus!r}"
+            )
+        if not isinstance(self.task, str) or not self.task:
+            raise ConfigError(f"TrainConfig.task must be an env id, got {self.task!r}")
+        for name in ("use_trust_region", "tensorboard"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"TrainConfig.{name} must be a bool, got {getattr(self, name)!r}")
+        for name, kind in (
+            ("trust_region", TrustRegionConfig),
+            ("policy", PolicyConfig),
+            ("model", WorldModelConfig),
+        ):
+            if not isinstance(getattr(self, name), kind):
+                raise ConfigError(
+                    f"TrainConfig.{name} must be a {kind.__name__}, got {getattr(self, name)!r}"
+                )
         if self.policy_update not in POLICY_UPDATES:
-            raise ValueError(
+            raise ConfigError(
                 f"TrainConfig.policy_update must be one of {POLICY_UPDATES}, "
                 f"got {self.policy_update!r}"
             )
         if self.policy_update == "reinforce" and not self.use_trust_region:
-            raise ValueError("TrainConfig: policy_update='reinforce' needs use_trust_region=True")
+            raise ConfigError("TrainConfig: policy_update='reinforce' needs use_trust_region=True")
+
+
+class ConfigError(ValueError):
+    """A configuration value outside its domain (the message names the field and the domain)."""
+
+
+def _is_real(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _check_int(name: str, value: object, low: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        what = "a positive int" if low == 1 else f"an int >= {low}"
+        raise ConfigError(f"TrainConfig.{name} must be {what}, got {value!r}")
 
 
 # Table 1 of the paper, per task; everything not listed is shared (TrainConfig defaults).

@@ -10,10 +10,14 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import gymnasium
+import torch
+from safetensors import SafetensorError, safe_open
 from safetensors.torch import load_file, save_file
 
 from et_agent.checkpoint import atomic_write
 from et_agent.policy import GaussianPolicy, NumpyPolicy, PolicyConfig
+from et_envs import EPISODIC_IDS
 
 WEIGHTS_FILE, META_FILE = "policy.safetensors", "policy.json"
 
@@ -58,9 +62,16 @@ class DeployedPolicy(NumpyPolicy):
 def load_policy(path: Path | str) -> DeployedPolicy:
     """Load a policy saved by training (``path``: the run directory or its ``policy.safetensors``).
 
+    Everything in the files is checked before anything is built: ``policy.json``'s task must
+    be an id registered with Gymnasium in this process (``import et_envs`` registers the
+    suite's; an id naming a module to import, ``"module:Id"``, is refused, so loading never
+    imports code), its sizes and ``policy_config`` must be valid, the tensors in
+    ``policy.safetensors`` must have exactly the shapes that config implies (checked from the
+    file's header, before any allocation) and be finite.
+
     Raises:
         FileNotFoundError: no policy files at ``path``.
-        ValueError: the files do not describe a consistent policy.
+        ValueError: the files do not describe a consistent policy (the only other error).
     """
     path = Path(path)
     folder = path if path.is_dir() else path.parent
@@ -71,12 +82,56 @@ def load_policy(path: Path | str) -> DeployedPolicy:
                 f"load_policy: {needed} not found (expected {WEIGHTS_FILE} + {META_FILE})"
             )
     try:
-        meta = json.loads(meta_path.read_text())
-        config = PolicyConfig(
-            **{k: tuple(v) if isinstance(v, list) else v for k, v in meta["policy_config"].items()}
-        )
-        network = GaussianPolicy(int(meta["context_dim"]), int(meta["action_dim"]), config)
-        network.load_state_dict(load_file(str(weights_path)))
-    except (KeyError, TypeError, ValueError, RuntimeError, json.JSONDecodeError) as error:
+        task, network = _build(json.loads(meta_path.read_text()))
+        expected = {name: tuple(t.shape) for name, t in network.state_dict().items()}
+        with safe_open(str(weights_path), framework="pt") as file:
+            found = {name: tuple(file.get_slice(name).get_shape()) for name in file.keys()}
+        if found != expected:
+            raise ValueError(
+                f"{WEIGHTS_FILE} holds tensors {found}, the policy of {META_FILE} has {expected}"
+            )
+        tensors = load_file(str(weights_path))
+        bad = sorted(name for name, t in tensors.items() if not torch.isfinite(t).all())
+        if bad:
+            raise ValueError(f"{WEIGHTS_FILE}: tensors {bad} contain NaN or inf")
+        network = _build(json.loads(meta_path.read_text()), device="cpu")[1]
+        network.load_state_dict(tensors)
+    except (ValueError, TypeError, KeyError, RuntimeError, OSError, SafetensorError) as error:
         raise ValueError(f"load_policy: {folder} does not hold a valid policy: {error}") from error
-    return DeployedPolicy(network, meta["task"])
+    return DeployedPolicy(network, task)
+
+
+#: Largest context / action size and hidden width ``policy.json`` may ask for.
+MAX_SIZE = 1 << 16
+
+
+def _build(meta: object, device: str = "meta") -> tuple[str, GaussianPolicy]:
+    """The task and an (uninitialised on ``"meta"``: nothing allocated) network of ``meta``."""
+    if not isinstance(meta, dict):
+        raise ValueError(f"{META_FILE} must hold a JSON object, got {type(meta).__name__}")
+    missing = {"task", "context_dim", "action_dim", "policy_config"} - set(meta)
+    if missing:
+        raise ValueError(f"{META_FILE} lacks {sorted(missing)}")
+    task = meta["task"]
+    if not isinstance(task, str) or ":" in task or task not in gymnasium.registry:
+        raise ValueError(
+            f"{META_FILE}: task {task!r} is not a registered env id (module paths "
+            "'module:Id' are refused: loading a policy never imports code); registered "
+            f"episodic ids of this suite: {', '.join(EPISODIC_IDS)}"
+        )
+    sizes = [meta["context_dim"], meta["action_dim"]]
+    options = meta["policy_config"]
+    if not isinstance(options, dict):
+        raise ValueError(f"{META_FILE}: policy_config must be a JSON object, got {options!r}")
+    hidden = options.get("hidden_sizes", [])
+    if not isinstance(hidden, list):
+        raise ValueError(f"{META_FILE}: hidden_sizes must be a list, got {hidden!r}")
+    for size in sizes + hidden:
+        if isinstance(size, bool) or not isinstance(size, int) or not 1 <= size <= MAX_SIZE:
+            raise ValueError(
+                f"{META_FILE}: sizes must be integers in [1, {MAX_SIZE}], got {size!r} "
+                f"(context_dim {sizes[0]!r}, action_dim {sizes[1]!r}, hidden_sizes {hidden!r})"
+            )
+    config = PolicyConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in options.items()})
+    with torch.device(device):
+        return task, GaussianPolicy(sizes[0], sizes[1], config)

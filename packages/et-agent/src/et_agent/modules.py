@@ -8,10 +8,12 @@ statistics (BB-TRPL's value targets).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Literal
 
 import torch
 from torch import Tensor, nn
 
+Activation = Literal["relu", "gelu"]
 ACTIVATIONS = {"relu": nn.ReLU, "gelu": nn.GELU}
 
 

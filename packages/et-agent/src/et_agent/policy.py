@@ -13,8 +13,10 @@ from __future__ import annotations
 import copy
 import math
 import numbers
+import typing
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import torch
@@ -24,7 +26,8 @@ from torch.nn import functional as F
 from et_agent.gaussian import Gaussian
 from et_agent.modules import mlp
 
-COVARIANCE_TYPES = ("diag", "full")
+Covariance = Literal["diag", "full"]
+COVARIANCE_TYPES: tuple[str, ...] = typing.get_args(Covariance)
 
 
 @dataclass(frozen=True)
@@ -40,7 +43,7 @@ class PolicyConfig:
     """
 
     hidden_sizes: tuple[int, ...] = (128, 128, 128)
-    covariance: str = "diag"
+    covariance: Covariance = "diag"
     contextual_cov: bool = False
     init_std: float = 1.0
     min_std: float = 1e-5

@@ -37,7 +37,7 @@ from et_agent.checkpoint import (
     save_checkpoint,
     write_text_atomic,
 )
-from et_agent.config import TrainConfig, config_from_dict, config_to_dict
+from et_agent.config import ConfigError, TrainConfig, config_from_dict, config_to_dict
 from et_agent.deploy import save_policy
 from et_agent.loop import Collector, Loop, TrainingDiverged
 from et_agent.plots import plot_learning_curve
@@ -54,11 +54,11 @@ def budget(config: TrainConfig, horizon: int) -> tuple[int, int]:
     seed the buffer and the rest are collected ``n_collect`` per iteration.
 
     Raises:
-        ValueError: the budget does not exceed the seed phase.
+        ConfigError: the budget does not exceed the seed phase.
     """
     episodes = config.env_steps // horizon
     if episodes <= config.n_seed:
-        raise ValueError(
+        raise ConfigError(
             f"env_steps={config.env_steps} gives {episodes} episodes of {horizon} "
             f"steps, not more than n_seed={config.n_seed}: raise env_steps above "
             f"{(config.n_seed + 1) * horizon} or lower n_seed"

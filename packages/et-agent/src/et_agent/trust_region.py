@@ -32,8 +32,10 @@ The ``old`` policy of the Episode Transformer is ``et_agent.policy.EMAPolicy``.
 from __future__ import annotations
 
 import math
+import typing
 from collections.abc import Callable
 from dataclasses import dataclass, fields
+from typing import Literal
 
 import torch
 from torch import Tensor
@@ -41,7 +43,8 @@ from torch.autograd.function import once_differentiable
 
 from et_agent.gaussian import Gaussian
 
-PROJECTIONS = ("kl", "w2", "frobenius")
+Projection = Literal["kl", "w2", "frobenius"]
+PROJECTIONS: tuple[str, ...] = typing.get_args(Projection)
 
 _F64 = torch.float64
 _LOG_ETA_MIN = math.log(1e-16)  # lower end of the multiplier search, ln(eta)
@@ -60,7 +63,7 @@ class TrustRegionConfig:
         loss_weight: ``beta``, weight of the trust-region loss.
     """
 
-    projection: str = "kl"
+    projection: Projection = "kl"
     mean_bound: float = 0.05
     cov_bound: float = 5e-4
     loss_weight: float = 10.0

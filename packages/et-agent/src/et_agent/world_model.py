@@ -36,7 +36,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from et_agent.modules import ACTIVATIONS, Normaliser, mlp
+from et_agent.modules import ACTIVATIONS, Activation, Normaliser, mlp
 
 
 @dataclass(frozen=True)
@@ -65,7 +65,7 @@ class WorldModelConfig:
     n_heads: int = 4
     dim_feedforward: int = 512
     dropout: float = 0.0
-    activation: str = "relu"
+    activation: Activation = "relu"
     time_patch: int = 1
     predict_states: bool = True
     state_loss_weight: float = 1.0

@@ -1,0 +1,244 @@
+"""Hostile and careless inputs at the agent's boundaries (issue 12): planted pickles, broken
+policy files and checkpoints, out-of-domain configs, and the CLIs' one-line errors."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+
+import pytest
+import torch
+from safetensors.torch import save_file
+
+from benchmarks.methods import get_method
+from benchmarks.spec import RunSpec
+from et_agent.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from et_agent.cli import eval_main, train_main
+from et_agent.config import TrainConfig, preset
+from et_agent.deploy import load_policy, save_policy
+from et_agent.policy import GaussianPolicy, PolicyConfig
+from et_agent.train import train
+from et_agent.world_model import WorldModelConfig
+
+pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
+
+REACHER = "ET/Reacher5d-sparse-episodic-v0"
+
+
+def tiny(**overrides) -> TrainConfig:
+    values = dict(
+        env_steps=200 * 16,
+        n_seed=12,
+        n_pretrain=1,
+        batch_size=4,
+        eval_every=2,
+        eval_episodes=1,
+        model=WorldModelConfig(
+            d_model=16, n_blocks=1, n_heads=2, dim_feedforward=16, time_patch=20
+        ),
+        policy=PolicyConfig(hidden_sizes=(8,)),
+        threads=1,
+    )
+    return preset(REACHER, **{**values, **overrides})
+
+
+class Planted:
+    """Unpickling this runs a shell command that creates ``marker``."""
+
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (os.system, (f"touch {self.marker}",))
+
+
+# ------------------------------------------------------------------ planted pickles
+
+
+@pytest.mark.parametrize("method", ["bb-trpl", "et"])
+def test_a_planted_pickle_in_a_harness_checkpoint_is_refused_and_runs_nothing(tmp_path, method):
+    run_dir = tmp_path / "run"
+    checkpoint = run_dir / "checkpoint"
+    checkpoint.mkdir(parents=True)
+    marker = tmp_path / "pwned"
+    torch.save({"policy": Planted(marker)}, checkpoint / "agent.pt")
+    (checkpoint / "recorder.json").write_text(json.dumps({"env_steps": 400, "wall_s": 1.0}))
+    overrides = (("n_seed", 2), ("n_pretrain", 1)) if method == "et" else ()
+    spec = RunSpec(
+        method=method,
+        task="Reacher5d-sparse",
+        seed=0,
+        env_steps=800,
+        eval_every=400,
+        overrides=overrides,
+    )
+    with pytest.raises(CheckpointError, match="agent.pt"):
+        get_method(method).run(spec, run_dir)
+    assert not marker.exists()
+
+
+def test_a_planted_pickle_as_et_train_checkpoint_is_refused(tmp_path):
+    marker = tmp_path / "pwned"
+    torch.save({"policy": Planted(marker)}, tmp_path / "checkpoint.pt")
+    with pytest.raises(CheckpointError, match="checkpoint.pt"):
+        train(tiny(), tmp_path, resume=True, progress=False)
+    assert not marker.exists()
+
+
+# ------------------------------------------------------------------ et-train checkpoints
+
+
+@pytest.fixture(scope="module")
+def checkpoint_state(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    train(tiny(), out, progress=False, stop_after=1)
+    return load_checkpoint(out / "checkpoint.pt")
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (lambda state: state.pop("model"), "model"),
+        (lambda state: state.update(rows="[not json"), "readable run state"),
+        (lambda state: state.update(rows=json.dumps({"a": 1})), "not a list"),
+        (lambda state: state.update(iteration=10**9), "claims 1000000000 iterations"),
+        (lambda state: state.update(iteration=-1), "claims -1 iterations"),
+        (lambda state: state["policy"].pop("mean_head.bias"), "mean_head.bias"),
+    ],
+    ids=["no-model", "rows-not-json", "rows-not-a-list", "iteration-1e9", "negative", "policy"],
+)
+def test_a_damaged_checkpoint_gives_checkpoint_error(tmp_path, checkpoint_state, change, message):
+    state = {
+        key: dict(value) if isinstance(value, dict) else value
+        for key, value in checkpoint_state.items()
+    }
+    change(state)
+    save_checkpoint(tmp_path / "checkpoint.pt", state)
+    with pytest.raises(CheckpointError, match=message):
+        train(tiny(), tmp_path, resume=True, progress=False)
+
+
+# ------------------------------------------------------------------ configs
+
+
+@pytest.mark.parametrize(
+    "field, value, message",
+    [
+        ("model_lr", math.inf, "model_lr must be finite and > 0"),
+        ("policy_lr", math.nan, "policy_lr must be finite and > 0"),
+        ("policy_lr", "abc", "policy_lr must be finite and > 0"),
+        ("entropy_bonus", math.nan, "entropy_bonus must be finite and >= 0"),
+        ("entropy_bonus", -1.0, "entropy_bonus must be finite and >= 0"),
+        ("seed", -1, "seed must be an int >= 0"),
+        ("seed", 1.5, "seed must be an int >= 0"),
+        ("n_pretrain", True, "n_pretrain must be an int >= 0"),
+        ("ema_decay", math.nan, "ema_decay must be in"),
+        ("use_trust_region", "no", "use_trust_region must be a bool"),
+        ("policy", {"hidden_sizes": (8,)}, "policy must be a PolicyConfig"),
+        ("task", "", "task must be an env id"),
+    ],
+)
+def test_out_of_domain_config_values_are_refused(field, value, message):
+    with pytest.raises(ValueError, match=message):
+        TrainConfig(**{field: value})
+
+
+# ------------------------------------------------------------------ policy files
+
+
+@pytest.fixture
+def policy_dir(tmp_path):
+    network = GaussianPolicy(2, 25, PolicyConfig(hidden_sizes=(8,)))
+    save_policy(tmp_path, network, REACHER)
+    return tmp_path
+
+
+def edit_meta(folder, **changes):
+    meta = json.loads((folder / "policy.json").read_text())
+    meta.update(changes)
+    (folder / "policy.json").write_text(json.dumps(meta))
+
+
+def test_a_saved_policy_loads(policy_dir):
+    assert load_policy(policy_dir)([0.1, 0.2]).shape == (25,)
+
+
+@pytest.mark.parametrize(
+    "damage, message",
+    [
+        (lambda d: (d / "policy.safetensors").write_bytes(b"\x00" * 64), "valid policy"),
+        (lambda d: edit_meta(d, task=None), "task None is not a registered env id"),
+        (lambda d: (d / "policy.json").write_text('{"context_dim": 2}'), "lacks"),
+        (lambda d: (d / "policy.json").write_text("[1, 2]"), "JSON object"),
+        (lambda d: edit_meta(d, task="this:ET/Reacher5d-sparse-episodic-v0"), "module paths"),
+        (lambda d: edit_meta(d, task="ET/Nope-episodic-v0"), "not a registered env id"),
+        (
+            lambda d: edit_meta(d, policy_config={"hidden_sizes": [2**30, 2**30]}),
+            "sizes must be integers in",
+        ),
+        (lambda d: edit_meta(d, action_dim=-3), "sizes must be integers in"),
+        (lambda d: edit_meta(d, policy_config={"hidden_sizes": [16]}), "holds tensors"),
+    ],
+    ids=[
+        "garbage-weights",
+        "no-task",
+        "missing-keys",
+        "not-an-object",
+        "module-task",
+        "unknown-task",
+        "huge-hidden",
+        "negative-size",
+        "shape-mismatch",
+    ],
+)
+def test_a_bad_policy_gives_only_value_error(policy_dir, damage, message):
+    damage(policy_dir)
+    with pytest.raises(ValueError, match=message):
+        load_policy(policy_dir)
+
+
+def test_non_finite_policy_tensors_are_refused_at_load(policy_dir):
+    network = GaussianPolicy(2, 25, PolicyConfig(hidden_sizes=(8,)))
+    tensors = {k: v.clone() for k, v in network.state_dict().items()}
+    tensors["mean_head.bias"][3] = math.nan
+    save_file(tensors, str(policy_dir / "policy.safetensors"))
+    with pytest.raises(ValueError, match=r"\['mean_head.bias'\] contain NaN or inf"):
+        load_policy(policy_dir)
+
+
+# ------------------------------------------------------------------ CLIs
+
+
+def one_line_error(capsys, prog: str) -> str:
+    err = capsys.readouterr().err.strip()
+    assert "Traceback" not in err and len(err.splitlines()) == 1, err
+    assert err.startswith(f"{prog}: error: ")
+    return err
+
+
+def test_et_train_reports_a_bad_config_in_one_line(capsys, tmp_path):
+    with pytest.raises(SystemExit) as exit_info:
+        train_main(["--model-lr", "inf", "--out", str(tmp_path)])
+    assert exit_info.value.code == 2
+    assert "model_lr must be finite" in one_line_error(capsys, "et-train")
+
+
+def test_et_train_reports_a_bad_checkpoint_in_one_line(capsys, tmp_path):
+    (tmp_path / "checkpoint.pt").write_bytes(b"garbage")
+    with pytest.raises(SystemExit) as exit_info:
+        train_main(["--resume", "--out", str(tmp_path)])
+    assert exit_info.value.code == 2
+    assert "checkpoint.pt" in one_line_error(capsys, "et-train")
+
+
+def test_et_eval_reports_a_bad_policy_in_one_line(capsys, policy_dir):
+    edit_meta(policy_dir, task="this:ET/Reacher5d-sparse-episodic-v0")
+    with pytest.raises(SystemExit) as exit_info:
+        eval_main(["--policy", str(policy_dir)])
+    assert exit_info.value.code == 2
+    assert "module paths" in one_line_error(capsys, "et-eval")
+    with pytest.raises(SystemExit) as exit_info:
+        eval_main(["--policy", str(policy_dir / "missing")])
+    assert exit_info.value.code == 2
+    one_line_error(capsys, "et-eval")
