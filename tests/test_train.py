@@ -75,15 +75,13 @@ def test_unknown_task_lists_the_valid_ids():
 
 
 def test_config_round_trips_through_json():
-    config = tiny(use_trust_region=False)
+    config = tiny(update="entropy-backprop")
     assert config_from_dict(json.loads(json.dumps(config_to_dict(config)))) == config
     with pytest.raises(ValueError, match="unknown fields"):
         config_from_dict({**config_to_dict(config), "bogus": 1})
 
 
-@pytest.mark.parametrize(
-    "field, value", [("n_updates", 0), ("policy_update", "sgd"), ("ema_decay", 2.0)]
-)
+@pytest.mark.parametrize("field, value", [("n_updates", 0), ("update", "sgd"), ("ema_decay", 2.0)])
 def test_bad_config_values_raise(field, value):
     with pytest.raises(ValueError, match=field):
         TrainConfig(**{field: value})
@@ -285,8 +283,8 @@ def test_budget_below_the_seed_phase_is_rejected(tmp_path):
 @pytest.mark.parametrize(
     "overrides",
     [
-        dict(use_trust_region=False),
-        dict(policy_update="reinforce"),
+        dict(update="entropy-backprop"),
+        dict(update="trust-region-reinforce"),
         dict(model=dataclasses.replace(TINY_MODEL, predict_states=False)),
     ],
     ids=["no-trust-region", "reinforce", "no-state-head"],

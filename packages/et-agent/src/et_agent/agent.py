@@ -160,8 +160,8 @@ class EpisodeTransformer:
                 self.promp,
                 batch.context,
                 batch.q0,
-                update=config.policy_update,
-                trust_region=config.trust_region if config.use_trust_region else None,
+                update="reinforce" if config.update == "trust-region-reinforce" else "backprop",
+                trust_region=None if config.update == "entropy-backprop" else config.trust_region,
                 entropy_bonus=config.entropy_bonus,
                 generator=self.generator,
             )

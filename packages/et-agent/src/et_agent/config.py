@@ -18,8 +18,9 @@ from et_agent.policy import PolicyConfig
 from et_agent.trust_region import TrustRegionConfig
 from et_agent.world_model import WorldModelConfig
 
-PolicyUpdate = Literal["backprop", "reinforce"]
-POLICY_UPDATES: tuple[str, ...] = typing.get_args(PolicyUpdate)
+#: The policy-update rule: the paper's, or one of its ablations 1 and 3 (module imagination).
+Update = Literal["trust-region-backprop", "entropy-backprop", "trust-region-reinforce"]
+UPDATES: tuple[str, ...] = typing.get_args(Update)
 
 #: Default desired-trajectory steps per token; k = 1 is the paper. Chosen from the
 #: benchmarks/perf_agent.py measurement quoted in the README ("Time patching").
@@ -43,12 +44,14 @@ class TrainConfig:
         model_lr, policy_lr: Adam learning rates.
         ema_decay: ``alpha`` of the old policy, ``theta_old <- alpha theta_old + (1-alpha) theta``.
         trust_region: projection, bounds and loss weight ``beta``.
-        use_trust_region: ``False`` is the paper's ablation 1: no projection, an entropy bonus
-            of weight ``entropy_bonus`` instead.
-        entropy_bonus: weight of the policy entropy in the loss when ``use_trust_region`` is off.
-        policy_update: ``"backprop"`` (the paper: reparameterised gradients through the model)
-            or ``"reinforce"`` (ablation 3: BB-TRPL-style likelihood-ratio gradients of the
-            model's predicted returns).
+        update: the policy-update rule (:mod:`et_agent.imagination`):
+            ``"trust-region-backprop"`` (the paper: reparameterised gradients through the
+            model, trust-region projection), ``"entropy-backprop"`` (ablation 1: no
+            projection, an entropy bonus of weight ``entropy_bonus`` instead) or
+            ``"trust-region-reinforce"`` (ablation 3: BB-TRPL-style likelihood-ratio gradients
+            of the model's predicted returns).
+        entropy_bonus: weight of the policy entropy in the loss of ``"entropy-backprop"``
+            (unused by the other rules).
         policy: the contextual Gaussian policy.
         model: the world model; ``model.predict_states=False`` is ablation 2.
         eval_every: evaluate every this many iterations (and before the first, and at the end).
@@ -70,9 +73,8 @@ class TrainConfig:
     policy_lr: float = 1e-4
     ema_decay: float = 0.995
     trust_region: TrustRegionConfig = field(default_factory=TrustRegionConfig)
-    use_trust_region: bool = True
+    update: Update = "trust-region-backprop"
     entropy_bonus: float = 1e-3
-    policy_update: PolicyUpdate = "backprop"
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     model: WorldModelConfig = field(
         default_factory=lambda: WorldModelConfig(time_patch=DEFAULT_TIME_PATCH)
@@ -115,9 +117,8 @@ class TrainConfig:
             )
         if not isinstance(self.task, str) or not self.task:
             raise ConfigError(f"TrainConfig.task must be an env id, got {self.task!r}")
-        for name in ("use_trust_region", "tensorboard"):
-            if not isinstance(getattr(self, name), bool):
-                raise ConfigError(f"TrainConfig.{name} must be a bool, got {getattr(self, name)!r}")
+        if not isinstance(self.tensorboard, bool):
+            raise ConfigError(f"TrainConfig.tensorboard must be a bool, got {self.tensorboard!r}")
         for name, kind in (
             ("trust_region", TrustRegionConfig),
             ("policy", PolicyConfig),
@@ -127,13 +128,8 @@ class TrainConfig:
                 raise ConfigError(
                     f"TrainConfig.{name} must be a {kind.__name__}, got {getattr(self, name)!r}"
                 )
-        if self.policy_update not in POLICY_UPDATES:
-            raise ConfigError(
-                f"TrainConfig.policy_update must be one of {POLICY_UPDATES}, "
-                f"got {self.policy_update!r}"
-            )
-        if self.policy_update == "reinforce" and not self.use_trust_region:
-            raise ConfigError("TrainConfig: policy_update='reinforce' needs use_trust_region=True")
+        if self.update not in UPDATES:
+            raise ConfigError(f"TrainConfig.update must be one of {UPDATES}, got {self.update!r}")
 
 
 class ConfigError(ValueError):

@@ -5,15 +5,16 @@ scores them with a differentiable return predictor and returns the loss whose gr
 the policy. The predictor is any callable ``(context (B, d_c), desired (B, T, 2 dof)) ->
 return (B,)``: the world model in training, a known function in tests.
 
-Three update rules (``TrainConfig.policy_update`` / ``use_trust_region``):
+Three update rules (``TrainConfig.update``; here ``update`` and ``trust_region``):
 
-- ``backprop`` with trust region (the paper): ``w ~ pi~`` by ``rsample`` from the projection
-  ``pi~`` of ``pi_theta`` onto the trust region around the old (EMA) policy;
-  loss ``= -R_hat(c, psi(w)) + beta * KL(pi_theta || stop_grad(pi~))``.
-- ``backprop`` without trust region (ablation 1): ``w ~ pi_theta``;
+- ``backprop`` with trust region (``"trust-region-backprop"``, the paper): ``w ~ pi~`` by
+  ``rsample`` from the projection ``pi~`` of ``pi_theta`` onto the trust region around the old
+  (EMA) policy; loss ``= -R_hat(c, psi(w)) + beta * KL(pi_theta || stop_grad(pi~))``.
+- ``backprop`` without trust region (``"entropy-backprop"``, ablation 1): ``w ~ pi_theta``;
   loss ``= -R_hat - entropy_bonus * H(pi_theta)``.
-- ``reinforce`` (ablation 3, BB-TRPL in imagination): ``w ~ pi~`` without gradient, advantages
-  ``A`` = standardised ``R_hat`` over the batch; loss ``= -mean(log pi~(w) A) + beta * KL``.
+- ``reinforce`` (``"trust-region-reinforce"``, ablation 3, BB-TRPL in imagination):
+  ``w ~ pi~`` without gradient, advantages ``A`` = standardised ``R_hat`` over the batch;
+  loss ``= -mean(log pi~(w) A) + beta * KL``.
 """
 
 from __future__ import annotations
