@@ -17,6 +17,7 @@ relative), which is what the et-train comparison allows for those two columns on
 from __future__ import annotations
 
 import csv
+import dataclasses
 import math
 
 import pytest
@@ -405,3 +406,27 @@ def test_et_train_rows_equal_those_before_the_split(tmp_path, one_thread):
                 assert a == pytest.approx(b, rel=1e-6, abs=1e-9), columns[i]
             else:
                 assert same(a, b), (columns[i], a, b)
+
+
+@pytest.mark.parametrize("case", ["et-reacher", "bb-trpl-boxpush"])
+def test_a_run_stopped_by_the_time_limit_resumes_to_the_same_rows(case, tmp_path, monkeypatch):
+    """The harness's time limit now stops ``et`` too (its checkpoint is the harness's); the
+    resumed run reproduces the uninterrupted rows of commit f7fb81d."""
+    from benchmarks import provenance
+    from benchmarks.executors import run_sweep
+
+    monkeypatch.setattr(provenance, "git_commit", lambda: "test-commit")
+    spec, (columns, expected) = SPECS[case]
+    if case == "bb-trpl-boxpush":  # one more row in the middle, so the first attempt stops there
+        spec = dataclasses.replace(spec, eval_every=3800)
+        expected = (expected[0], expected[-1])
+    first = run_sweep([spec], tmp_path, workers=1, threads=1, time_limit=0.0, echo=lambda s: None)
+    assert [o.status for o in first] == ["interrupted"], first[0].message
+    second = run_sweep([spec], tmp_path, workers=1, threads=1, echo=lambda s: None)
+    assert [o.status for o in second] == ["done"], second[0].message
+    rows = read_rows(spec.run_dir(tmp_path) / "progress.csv")
+    got = {row["env_steps"]: tuple(row[c] for c in columns) for row in rows}
+    assert len(rows) == len(got) == (3 if case == "bb-trpl-boxpush" else len(expected))
+    for reference in expected:
+        row = got[reference[0]]
+        assert all(same(a, b) for a, b in zip(row, reference, strict=True)), (row, reference)
