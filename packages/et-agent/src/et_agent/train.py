@@ -83,7 +83,7 @@ def load_loop_state(loop: Loop, state: dict[str, Any], path: Path, n_iterations:
             iterations than the run has.
     """
     try:
-        loop.load_state_dict({"started": True, **state})
+        loop.load_state_dict(state)
     except (KeyError, TypeError, ValueError, RuntimeError) as error:
         raise CheckpointError(
             f"{path} does not hold a complete Episode Transformer state ({type(error).__name__}: "
@@ -106,11 +106,11 @@ class _Run:
         self.eval_contexts = evaluation_contexts(config.task, config.eval_episodes)
         self.rows: list[dict[str, float]] = []
         self.wall_s = 0.0
-        self.started = time.perf_counter()
+        self.clock = time.perf_counter()
 
     @property
     def elapsed(self) -> float:
-        return self.wall_s + time.perf_counter() - self.started
+        return self.wall_s + time.perf_counter() - self.clock
 
     def evaluate(self) -> dict[str, float]:
         """Mean-action episodes on the fixed evaluation contexts (see et_envs.evaluation)."""
@@ -136,13 +136,11 @@ class _Run:
         return row
 
     def state_dict(self) -> dict[str, Any]:
-        state = self.loop.state_dict()
-        del state["started"]  # a checkpoint exists only after the seed phase
         return {
             "config": json.dumps(config_to_dict(self.config)),
             "wall_s": self.elapsed,
             "rows": json.dumps(self.rows),
-            **state,
+            **self.loop.state_dict(),
         }
 
     def load_state_dict(self, state: dict[str, Any], path: Path) -> None:
@@ -206,7 +204,7 @@ def train(
         run.load_state_dict(load_checkpoint(checkpoint_path), checkpoint_path)
     _write_json(out_dir / "config.json", config_to_dict(config))
     writer = _tensorboard_writer(out_dir) if config.tensorboard else None
-    run.started = time.perf_counter()
+    run.clock = time.perf_counter()  # the clock of this call
     horizon = loop.agent.horizon
     bar = tqdm(
         total=loop.agent.buffer.capacity * horizon,
