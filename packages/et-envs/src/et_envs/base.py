@@ -13,25 +13,78 @@ episode at once) compute them with one piece of code.
 
 from __future__ import annotations
 
+import dataclasses
+import inspect
+import logging
 from abc import abstractmethod
-from typing import Any, ClassVar
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any, ClassVar, TypeVar
 
 import gymnasium
 import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from et_envs.validation import checked_context, checked_vector
+from et_envs.validation import checked_context, checked_options, checked_real, checked_vector
 
-# Warnings MuJoCo raises (and then resets mjData) when the simulation diverges; the counters
-# are zeroed by mj_resetData, which every reset() calls.
+# Warnings MuJoCo counts when the simulation diverges (it then resets mjData) or when it is
+# given a NaN / inf / huge control (it then ignores the control); the counters are zeroed by
+# mj_resetData, which every reset() calls.
 _DIVERGENCE_WARNINGS = np.array(
     [
         int(mujoco.mjtWarning.mjWARN_BADQPOS),
         int(mujoco.mjtWarning.mjWARN_BADQVEL),
         int(mujoco.mjtWarning.mjWARN_BADQACC),
+        int(mujoco.mjtWarning.mjWARN_BADCTRL),
     ]
 )
+
+#: MuJoCo's warnings during an env's physics go to this logger (level WARNING).
+MUJOCO_LOGGER = logging.getLogger("et_envs.mujoco")
+
+
+def _log_mujoco_warning(message: str) -> None:
+    MUJOCO_LOGGER.warning("MuJoCo: %s", message)
+
+
+#: Rendering options every task accepts (``**render_kwargs`` of :class:`TaskEnv`), defaults.
+RENDER_DEFAULTS: dict[str, Any] = {"render_mode": None, "width": 480, "height": 480}
+
+Params = TypeVar("Params")
+
+
+def split_params(
+    params_type: type[Params], kwargs: dict[str, Any]
+) -> tuple[Params, dict[str, Any]]:
+    """Split a task constructor's ``**kwargs`` into its reward parameters and the rest.
+
+    Args:
+        params_type: the task's frozen reward-parameter dataclass.
+        kwargs: keyword arguments not named in the constructor's signature.
+
+    Returns:
+        ``(params_type(**the fields among kwargs), the other kwargs)``; the others are the
+        render options for :class:`TaskEnv` (which refuses anything else).
+    """
+    names = {field.name for field in dataclasses.fields(params_type)}
+    params = params_type(**{key: value for key, value in kwargs.items() if key in names})
+    return params, {key: value for key, value in kwargs.items() if key not in names}
+
+
+@contextmanager
+def mujoco_warnings_logged() -> Iterator[None]:
+    """Route MuJoCo's warnings to :data:`MUJOCO_LOGGER` while the block runs.
+
+    MuJoCo's default warning handler prints to stdout and appends to ``MUJOCO_LOG.TXT`` in the
+    working directory. The handler is process-wide, so the previous one is restored on exit.
+    """
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(_log_mujoco_warning)
+    try:
+        yield
+    finally:
+        mujoco.set_mju_user_warning(previous)
 
 
 class TaskEnv(gymnasium.Env[np.ndarray, np.ndarray]):
@@ -39,8 +92,9 @@ class TaskEnv(gymnasium.Env[np.ndarray, np.ndarray]):
 
     Subclasses call :meth:`__init__` with their compiled model and constants, and implement the
     abstract methods. Episodes last exactly ``episode_length`` steps of ``dt`` seconds unless the
-    simulation goes unstable, which ends the episode with ``unstable_penalty`` and
-    ``info["unstable"] = True``.
+    simulation goes unstable (MuJoCo reports a diverging or non-finite state or control, or a
+    recorded state or reward is not finite), which ends the episode with ``unstable_penalty``,
+    ``info["unstable"] = True`` and, where the task defines success, ``is_success = False``.
 
     Attributes (for the episodic env and for users):
         model, data: the MuJoCo model and data.
@@ -50,6 +104,10 @@ class TaskEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         context_space: Box of the task context (see each task's docs).
         controlled_qpos, controlled_qvel: slices of ``qpos`` / ``qvel`` of the actuated joints.
         state_dim: length of the recorded state vector ``e_t``.
+        reward_params: the task's frozen reward-parameter dataclass (set by the subclass).
+
+    Render options (``**render_kwargs``, the same for every task): ``render_mode`` (``None``
+    or ``"rgb_array"``), ``width`` and ``height`` of the image in pixels (480 each).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 50}
@@ -68,15 +126,26 @@ class TaskEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         controlled_qvel: slice,
         state_dim: int,
         unstable_penalty: float,
-        render_mode: str | None,
-        width: int,
-        height: int,
+        **render_kwargs: Any,
     ) -> None:
+        unknown = sorted(set(render_kwargs) - set(RENDER_DEFAULTS))
+        if unknown:
+            raise TypeError(
+                f"{self.name}: unknown keyword arguments {unknown}; allowed: "
+                f"{', '.join(self._accepted_kwargs())}"
+            )
+        options = {**RENDER_DEFAULTS, **render_kwargs}
+        render_mode, width, height = options["render_mode"], options["width"], options["height"]
         if render_mode not in (None, "rgb_array"):
             raise ValueError(
                 f"{self.name}: render_mode must be None or 'rgb_array', got {render_mode!r}"
             )
-        for key, value in (("frame_skip", frame_skip), ("episode_length", episode_length)):
+        for key, value in (
+            ("frame_skip", frame_skip),
+            ("episode_length", episode_length),
+            ("width", width),
+            ("height", height),
+        ):
             if not isinstance(value, (int, np.integer)) or value < 1:
                 raise ValueError(f"{self.name}: {key} must be a positive integer, got {value!r}")
         self.model = model
@@ -88,7 +157,7 @@ class TaskEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         self.controlled_qpos = controlled_qpos
         self.controlled_qvel = controlled_qvel
         self.state_dim = int(state_dim)
-        self.unstable_penalty = float(unstable_penalty)
+        self.unstable_penalty = checked_real(self.name, "unstable_penalty", unstable_penalty)
         self.render_mode = render_mode
         self.width, self.height = int(width), int(height)
         self.metadata = {**type(self).metadata, "render_fps": int(round(1.0 / self.dt))}
@@ -109,11 +178,27 @@ class TaskEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         self._renderer: mujoco.Renderer | None = None
         self._camera: mujoco.MjvCamera | None = None
 
+    def _accepted_kwargs(self) -> list[str]:
+        """Every keyword argument the task's constructor accepts (for error messages)."""
+        named = [
+            name
+            for name, parameter in inspect.signature(type(self).__init__).parameters.items()
+            if name != "self" and parameter.kind is not inspect.Parameter.VAR_KEYWORD
+        ]
+        params = getattr(self, "reward_params", None)
+        fields = [field.name for field in dataclasses.fields(params)] if params else []
+        return named + fields + list(RENDER_DEFAULTS)
+
     # ------------------------------------------------------------------ task-specific pieces
+
+    #: Set by a wrapper that owns this env (the episodic env) to be named in messages instead.
+    owner_name: str | None = None
 
     @property
     def name(self) -> str:
-        """The env's name for messages (its registered id when made through gymnasium)."""
+        """The env's name for messages: its owner's, else its registered id, else its class."""
+        if self.owner_name is not None:
+            return self.owner_name
         spec = getattr(self, "spec", None)
         return spec.id if spec is not None else type(self).__name__
 
@@ -160,6 +245,15 @@ class TaskEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         """Whether the episode with recorded states ``e_0 .. e_T`` succeeded (None: undefined)."""
         return None
 
+    def outcome(self, states: np.ndarray, unstable: bool) -> bool | None:
+        """The episode's success: ``None`` where the task defines none, ``False`` if unstable.
+
+        The one rule the step env and the episodic env share; ``states`` are ``e_0 .. e_T``.
+        """
+        if type(self).is_success is TaskEnv.is_success:
+            return None
+        return False if unstable else self.is_success(states)
+
     #: Whether reaching success at ``t == T`` counts as termination rather than truncation.
     terminates_on_success: ClassVar[bool] = False
 
@@ -175,12 +269,7 @@ class TaskEnv(gymnasium.Env[np.ndarray, np.ndarray]):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Start an episode; ``options={"context": c}`` sets the context instead of sampling it."""
         super().reset(seed=seed)
-        options = dict(options or {})
-        context = options.pop("context", None)
-        if options:
-            raise ValueError(
-                f"{self.name}: unknown reset options {sorted(options)}; allowed: context"
-            )
+        context = checked_options(self.name, options, ("context",)).get("context")
         if context is None:
             context = self._sample_context()
         else:
@@ -204,21 +293,24 @@ class TaskEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         action = checked_vector("action", self.name, action, self.action_space.shape)
         t = self._t + 1
         self._actions[t - 1] = np.minimum(np.maximum(action, self._action_low), self._action_high)
-        stable = self.advance(self._actions[t - 1], self._states[t])
+        with mujoco_warnings_logged():
+            stable = self.advance(self._actions[t - 1], self._states[t])
         self._t = t
+        if stable and np.isfinite(self._states[t]).all():
+            terms = self.reward_terms(self._states[: t + 1], self._actions[:t], t - 1)
+            info = {key: float(value[-1]) for key, value in terms.items()}
+            stable = all(map(np.isfinite, info.values()))
         if not stable:
             self._ended = True
-            info: dict[str, Any] = {"unstable": True}
-            if self.is_success(self._states[: t + 1]) is not None:
-                info["is_success"] = False
+            info = {"unstable": True}
+            if (success := self.outcome(self._states[: t + 1], unstable=True)) is not None:
+                info["is_success"] = success
             return self._last_obs.copy(), self.unstable_penalty, True, False, info
-        terms = self.reward_terms(self._states[: t + 1], self._actions[:t], t - 1)
-        info = {key: float(value[-1]) for key, value in terms.items()}
         info["unstable"] = False
         terminated = truncated = False
         if t == self.episode_length:
             self._ended = True
-            success = self.is_success(self._states)
+            success = self.outcome(self._states, unstable=False)
             if success is not None:
                 info["is_success"] = success
             terminated = bool(success) and self.terminates_on_success
@@ -230,7 +322,8 @@ class TaskEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         """Apply one clipped action for ``frame_skip`` physics steps and record ``e_t``.
 
         Returns ``False`` when the simulation went unstable: MuJoCo met a NaN or huge position,
-        velocity or acceleration, counted the warning and silently reset ``mjData``.
+        velocity, acceleration or control, counted the warning and reset ``mjData`` (or ignored
+        the control). Callers wrap it in :func:`mujoco_warnings_logged`.
         """
         self._set_control(action)
         mujoco.mj_step(self.model, self.data, self.frame_skip)
@@ -245,6 +338,9 @@ class TaskEnv(gymnasium.Env[np.ndarray, np.ndarray]):
             gymnasium.logger.warn(f"{self.name}: render() called with render_mode=None")
             return None
         if self._renderer is None:
+            offscreen = self.model.vis.global_
+            offscreen.offwidth = max(offscreen.offwidth, self.width)
+            offscreen.offheight = max(offscreen.offheight, self.height)
             self._renderer = mujoco.Renderer(self.model, height=self.height, width=self.width)
             self._camera = mujoco.MjvCamera()
             mujoco.mjv_defaultFreeCamera(self.model, self._camera)
