@@ -1,7 +1,8 @@
 """The refactored agent reproduces the numbers of the code before it, bitwise.
 
-Reference rows were produced by commit f7fb81d (before the agent / loop split) with
-the runs below (, ``torch.set_num_threads(1)``,
+Reference rows were produced by the code before the agent / loop split: commit f7fb81d, and
+for BoxPush main at 7feab47 (the same agent code, after BoxPush's reference dynamics of
+708ce76 changed the env's numbers), with the runs below (``torch.set_num_threads(1)``,
 CPU, torch 2.13.0) and are stored here as literals: the first study's configs (Table 1 preset
 for ``et``, the BB-TRPL defaults for ``bb-trpl``) on short budgets, through the harness's
 ``Method.run``; the bb-trpl Reacher5d-sparse run is the study's own first two rows
@@ -50,10 +51,10 @@ ET_BOXPUSH = (
         "eval_rotation_distance",
     ),
     (
-        (0.0, -265.8283523109012, 0.0, 0.0, 0.5798067063537007, 1.4268003556807862),
-        (600.0, -267.43869083605193, 0.0, 0.0, 0.579805744964381, 1.4268177067763124),
-        (800.0, -266.78462222021335, 0.0, 0.0, 0.5798038383702988, 1.426830432660248),
-        (1000.0, -267.6729410102936, 0.0, 0.0, 0.5798027688735743, 1.4268385544570308),
+        (0.0, -267.0106679136325, 0.0, 0.0, 0.5798122741327958, 1.426798163910951),
+        (600.0, -268.60659413125404, 0.0, 0.0, 0.5798098848538158, 1.426766716264926),
+        (800.0, -268.20939146903777, 0.0, 0.0, 0.5798117669306506, 1.4266596591718539),
+        (1000.0, -270.1462277923182, 0.0, 0.0, 0.5798062175281056, 1.4268111330343132),
     ),
 )
 
@@ -75,8 +76,8 @@ BB_TRPL_BOXPUSH = (
         "eval_rotation_distance",
     ),
     (
-        (0.0, -271.9148606319403, 0.0, 0.0, 0.579807176729269, 1.4268095191729873),
-        (7600.0, -288.034292952762, 0.0, 0.0, 0.5801290664834058, 1.4246783353634578),
+        (0.0, -281.6537337987013, 0.0, 0.0, 0.5800499455643346, 1.431346373717415),
+        (7600.0, -283.6557576073707, 0.0, 0.0, 0.5794244831242074, 1.4069770651322815),
     ),
 )
 
