@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from et_agent.bb_trpl import BBTRPL, BBTRPLConfig
+from et_agent.loop import Collector
 from et_agent.movement import TorchProDMP
 from et_envs import EPISODIC_IDS
 from et_envs.movement import ProDMP, ProMP
@@ -278,7 +279,8 @@ def test_zero_forcing_with_goal_at_q0_holds_q0():
 def test_bb_trpl_trains_on_a_prodmp_env():
     env = gymnasium.make("ET/Reacher5d-dense-episodic-v0", mp="prodmp")
     agent = BBTRPL(2, 30, BBTRPLConfig(episodes_per_iteration=8, seed=0))
+    collector = Collector(env)
     for _ in range(2):
-        stats = agent.train_iteration(env)
+        (stats,) = agent.train_iteration(collector)
     assert all(np.isfinite(v) for v in stats.values())
-    assert agent.act(np.zeros((1, 2))).shape == (1, 30)
+    assert agent.act(torch.zeros((1, 2)), deterministic=True).shape == (1, 30)
