@@ -16,9 +16,9 @@ from et_agent.deploy import load_policy
 from et_agent.gaussian import Gaussian
 from et_agent.imagination import policy_loss
 from et_agent.movement import TorchProMP
-from et_agent.policy import GaussianPolicy, PolicyConfig
+from et_agent.policy import EMAPolicy, GaussianPolicy, PolicyConfig
 from et_agent.train import TrainingDiverged, train
-from et_agent.trust_region import EMAPolicy, TrustRegionConfig, distance_parts
+from et_agent.trust_region import TrustRegionConfig, distance_parts
 from et_agent.world_model import WorldModelConfig
 from et_envs.movement import ProMP
 
@@ -75,15 +75,13 @@ def test_unknown_task_lists_the_valid_ids():
 
 
 def test_config_round_trips_through_json():
-    config = tiny(use_trust_region=False)
+    config = tiny(update="entropy-backprop")
     assert config_from_dict(json.loads(json.dumps(config_to_dict(config)))) == config
     with pytest.raises(ValueError, match="unknown fields"):
         config_from_dict({**config_to_dict(config), "bogus": 1})
 
 
-@pytest.mark.parametrize(
-    "field, value", [("n_updates", 0), ("policy_update", "sgd"), ("ema_decay", 2.0)]
-)
+@pytest.mark.parametrize("field, value", [("n_updates", 0), ("update", "sgd"), ("ema_decay", 2.0)])
 def test_bad_config_values_raise(field, value):
     with pytest.raises(ValueError, match=field):
         TrainConfig(**{field: value})
@@ -265,7 +263,7 @@ def test_corrupt_checkpoint_raises_a_clear_error(tmp_path):
 
 
 def test_nan_loss_stops_and_keeps_the_last_good_checkpoint(tmp_path, monkeypatch):
-    import et_agent.train as train_module
+    import et_agent.agent as train_module
 
     config = tiny()
     train(config, tmp_path, progress=False, stop_after=2)
@@ -285,8 +283,8 @@ def test_budget_below_the_seed_phase_is_rejected(tmp_path):
 @pytest.mark.parametrize(
     "overrides",
     [
-        dict(use_trust_region=False),
-        dict(policy_update="reinforce"),
+        dict(update="entropy-backprop"),
+        dict(update="trust-region-reinforce"),
         dict(model=dataclasses.replace(TINY_MODEL, predict_states=False)),
     ],
     ids=["no-trust-region", "reinforce", "no-state-head"],
@@ -364,9 +362,11 @@ def test_cli_train_then_eval_with_video(tmp_path, capsys):
     assert (tmp_path / "ep.gif").stat().st_size > 0
 
 
-def test_cli_unknown_task_lists_ids():
-    with pytest.raises(SystemExit, match="episodic ids"):
+def test_cli_unknown_task_lists_ids(capsys):
+    with pytest.raises(SystemExit) as exit_info:
         train_main(["--task", "ET/Nope-v0"])
+    assert exit_info.value.code == 2
+    assert "episodic ids" in capsys.readouterr().err
 
 
 def test_gaussian_helpers_used_by_the_trainer_are_consistent():
