@@ -17,7 +17,6 @@ from et_agent.world_model import (
     WorldModelConfig,
     fit_step,
     patch_time,
-    time_forward_backward,
     unpatch_time,
 )
 
@@ -270,11 +269,3 @@ def test_config_rejects_bad_values(kwargs, pattern):
 def test_model_rejects_bad_dims():
     with pytest.raises(ValueError, match="horizon must be a positive int"):
         WorldModel(2, 0, 10, 12)
-
-
-@pytest.mark.parametrize("input_grads_only", [False, True])
-def test_time_forward_backward_leaves_model_clean(input_grads_only):
-    model = small_model()
-    times = time_forward_backward(model, 4, repeats=2, warmup=1, input_grads_only=input_grads_only)
-    assert len(times) == 2 and all(t > 0 for t in times)
-    assert all(p.grad is None and p.requires_grad for p in model.parameters())

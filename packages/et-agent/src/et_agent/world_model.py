@@ -28,7 +28,6 @@ is differentiable with respect to ``c`` and ``tau`` (the policy update backpropa
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -385,47 +384,3 @@ def fit_step(
         "state_loss": losses.states.item(),
         "grad_norm": grad_norm,
     }
-
-
-def time_forward_backward(
-    model: WorldModel,
-    batch_size: int = 64,
-    repeats: int = 5,
-    warmup: int = 2,
-    input_grads_only: bool = False,
-) -> list[float]:
-    """Wall-clock seconds of each of ``repeats`` forward+backward passes on random inputs.
-
-    ``input_grads_only=False`` times a model update (:meth:`WorldModel.loss` backpropagated to
-    the parameters; their ``.grad`` is cleared afterwards). ``True`` times the policy update's
-    pass through the model: :meth:`WorldModel.predict_return` differentiated w.r.t. ``context``
-    and ``desired`` only, as with frozen model parameters. Uses the model's device, dtype and
-    train/eval mode and the current ``torch.get_num_threads()``.
-    """
-    p = model.pos_embedding
-    gen = torch.Generator().manual_seed(0)
-
-    def rand(*shape: int) -> Tensor:
-        return torch.randn(*shape, generator=gen, dtype=p.dtype).to(p.device)
-
-    batch = ModelBatch(
-        rand(batch_size, model.context_dim).requires_grad_(input_grads_only),
-        rand(batch_size, model.horizon, model.desired_dim).requires_grad_(input_grads_only),
-        rand(batch_size, model.horizon, model.state_dim),
-        rand(batch_size),
-    )
-    times = []
-    for i in range(warmup + repeats):
-        start = time.perf_counter()
-        if input_grads_only:
-            predicted = model.predict_return(batch.context, batch.desired)
-            torch.autograd.grad(predicted.sum(), [batch.context, batch.desired])
-        else:
-            model.zero_grad(set_to_none=True)
-            model.loss(batch).total.backward()
-        if p.device.type == "cuda":
-            torch.cuda.synchronize(p.device)
-        if i >= warmup:
-            times.append(time.perf_counter() - start)
-    model.zero_grad(set_to_none=True)
-    return times
