@@ -46,10 +46,13 @@ class Evaluator:
     Args:
         task: the task.
         n_episodes: number of evaluation episodes (contexts).
+        env_kwargs: keyword arguments of the episodic id (e.g. ``{"mp": "prodmp"}``); the
+            method's training env must get the same. The contexts do not depend on them.
     """
 
-    def __init__(self, task: Task, n_episodes: int) -> None:
+    def __init__(self, task: Task, n_episodes: int, env_kwargs: dict | None = None) -> None:
         self.task = task
+        self.env_kwargs = dict(env_kwargs or {})
         self.contexts = evaluation_contexts(task, n_episodes)
         self._episodic_env: gymnasium.Env | None = None
         self._step_envs: list[gymnasium.Env] = []
@@ -62,7 +65,7 @@ class Evaluator:
                 with one context at a time, ``k = 1``).
         """
         if self._episodic_env is None:
-            self._episodic_env = gymnasium.make(self.task.episodic_id)
+            self._episodic_env = gymnasium.make(self.task.episodic_id, **self.env_kwargs)
         shape = self._episodic_env.action_space.shape
 
         def weights(context: np.ndarray) -> np.ndarray:

@@ -6,6 +6,10 @@ iteration boundary at or past the budget. The agent runs in :class:`et_agent.loo
 every iteration. Overrides are :class:`BBTRPLConfig` fields (lists for the tuple fields; a
 table of fields for the nested ``policy`` / ``trust_region``, e.g.
 ``--set 'bb-trpl.trust_region={mean_bound=0.01}'``); ``seed`` comes from the run spec.
+One more override is the env's, not the agent's: ``mp`` (``--set bb-trpl.mp=prodmp``), the
+episodic env's movement primitive (a name of :data:`et_envs.movement.MOVEMENT_PRIMITIVES`;
+default ``"promp"``). It reaches the training env and the evaluator's env, and the resolved
+config records it (``"mp"``), so a ProDMP run directory never resumes a ProMP run.
 Checkpoint: ``agent.pt``, the loop's state written with ``et_agent.checkpoint.save_checkpoint``
 (checksummed, loaded without unpickling: a planted pickle is refused, nothing in it runs).
 """
@@ -27,25 +31,41 @@ from et_agent.checkpoint import CheckpointError, load_checkpoint, save_checkpoin
 from et_agent.config import with_overrides
 from et_agent.loop import Collector, Loop
 from et_agent.policy import NumpyPolicy
+from et_envs.movement import MOVEMENT_PRIMITIVES
 
 AGENT_FILE = "agent.pt"
-_TUNABLE = tuple(f.name for f in dataclasses.fields(BBTRPLConfig) if f.name != "seed")
+#: the override that configures the episodic env (module docstring), not the agent
+MP = "mp"
+_TUNABLE = (*(f.name for f in dataclasses.fields(BBTRPLConfig) if f.name != "seed"), MP)
 
 
 def config(spec: RunSpec) -> BBTRPLConfig:
     """The run's :class:`BBTRPLConfig`: defaults, the spec's overrides and its seed."""
     overrides = checked_overrides("bb-trpl", dict(spec.overrides), _TUNABLE)
+    overrides.pop(MP, None)
     return with_overrides(BBTRPLConfig(), {**overrides, "seed": spec.seed})
 
 
+def env_kwargs(spec: RunSpec) -> dict[str, Any]:
+    """Keyword arguments of the episodic id: ``{"mp": name}`` if the spec overrides ``mp``."""
+    overrides = dict(spec.overrides)
+    if MP not in overrides:
+        return {}
+    mp = overrides[MP]
+    if mp not in MOVEMENT_PRIMITIVES:
+        raise ValueError(f"bb-trpl: mp must be one of {', '.join(MOVEMENT_PRIMITIVES)}, got {mp!r}")
+    return {MP: mp}
+
+
 def resolve(spec: RunSpec) -> dict[str, Any]:
-    return dataclasses.asdict(config(spec))
+    return {**dataclasses.asdict(config(spec)), **env_kwargs(spec)}
 
 
 def run(run: Run) -> None:
     spec, task = run.spec, run.task
-    env = gymnasium.make(task.episodic_id)
-    evaluator = Evaluator(task, spec.eval_episodes)
+    kwargs = env_kwargs(spec)
+    env = gymnasium.make(task.episodic_id, **kwargs)
+    evaluator = Evaluator(task, spec.eval_episodes, env_kwargs=kwargs)
     try:
         agent = BBTRPL(
             int(np.prod(env.observation_space.shape)),
