@@ -1,10 +1,14 @@
 """Replanning segments: each step is the next ProDMP plan, equal to stepping the step env."""
 
+import logging
+
 import gymnasium
+import mujoco
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
+from benchmarks.fuzz_envs import all_finite
 from et_envs.movement import ProDMP
 from et_envs.registration import REPLANNING_PRESETS
 from et_envs.replanning import ReplanningEnv, make_episodic_env
@@ -182,3 +186,64 @@ def test_rgb_array_list_renders_every_segment():
             break
     frames = env.render()
     assert len(frames) == 3 + 1 and frames[0].shape == (24, 32, 3)  # t = 50, 100, 150 + final
+
+
+@pytest.mark.parametrize("task", CASES)
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_largest_float_weights_end_the_episode_unstable_with_finite_outputs(task, sign):
+    env = make(task)
+    env.reset(seed=0)
+    obs, _, _, _, first = env.step(np.zeros(env.action_space.shape))  # a stable first plan
+    assert not first["unstable"]
+    huge = np.full(env.action_space.shape, sign * np.finfo(np.float64).max)
+    with np.errstate(all="raise"):  # no floating-point warning escapes the env either
+        out = env.step(huge)
+    next_obs, reward, terminated, truncated, info = out
+    assert all_finite(reward, next_obs, info)
+    assert terminated and not truncated and info["unstable"] is True
+    n = info["n_steps"]
+    assert info["step_rewards"][n - 1] == env.unwrapped.task_env.unstable_penalty
+    assert not info["step_rewards"][n:].any() and not info["actions"][n - 1 :].any()
+    assert info.get("is_success", False) is False
+    np.testing.assert_array_equal(next_obs, obs)  # the observation of the segment's start
+    step_env = env.unwrapped.task_env
+    assert step_env.steps_done == first["n_steps"] + n
+    with pytest.raises(RuntimeError, match="call reset"):
+        env.step(np.zeros(env.action_space.shape))
+
+
+def test_a_diverging_simulation_ends_the_segment_unstable_and_logs_mujoco(caplog):
+    env = make("BoxPush-dense")
+    env.reset(seed=0)
+    env.step(np.zeros(env.action_space.shape))
+    env.unwrapped.task_env.data.qvel[0] = 1e11  # diverges on the next physics step
+    with caplog.at_level(logging.WARNING, logger="et_envs.mujoco"):
+        obs, reward, terminated, truncated, info = env.step(np.zeros(env.action_space.shape))
+    assert any("MuJoCo" in record.getMessage() for record in caplog.records)
+    assert mujoco.get_mju_user_warning() is None  # the previous handler is restored
+    assert terminated and not truncated and info["unstable"] and info["n_steps"] == 1
+    assert reward == info["step_rewards"][0] == -50.0 and info["is_success"] is False
+    assert all_finite(reward, obs, info)
+    assert not info["step_rewards"][1:].any()
+    # the rows after the unstable step repeat the last valid state: the segment's start
+    np.testing.assert_array_equal(info["states"], np.tile(info["initial_state"], (25, 1)))
+
+
+def test_non_finite_states_are_scored_unstable_by_the_safety_net(monkeypatch):
+    env = make("Reacher5d-sparse")
+    env.reset(seed=0)
+    step_env = env.unwrapped.task_env
+    record = step_env._record_state
+
+    def record_nan_from_step_40(out):
+        record(out)
+        if step_env.data.time > 40 * step_env.dt - 1e-9:
+            out[0] = np.nan
+
+    monkeypatch.setattr(step_env, "_record_state", record_nan_from_step_40)
+    _, _, terminated, _, first = env.step(np.zeros(env.action_space.shape))  # steps 1 .. 30
+    assert not terminated and not first["unstable"]
+    obs, reward, terminated, _, info = env.step(np.zeros(env.action_space.shape))  # 31 .. 60
+    assert terminated and info["unstable"] and info["n_steps"] == 10
+    assert all_finite(reward, obs, info)
+    assert info["step_rewards"][9] == step_env.unstable_penalty

@@ -330,6 +330,44 @@ class TaskEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         self._record_state(record_out)
         return not self.data.warning.number[_DIVERGENCE_WARNINGS].any()
 
+    # ------------------------------------------------------------------ drivers
+    # A driver (the replanning env) executes steps itself, with advance() on the episode's
+    # buffers, and then reports them with executed_until(): the env is left as if step() had
+    # executed them.
+
+    @property
+    def episode_buffers(self) -> tuple[np.ndarray, np.ndarray]:
+        """The current episode's recorded states ``e_0 .. e_T`` ``(T + 1, state_dim)`` and
+        clipped actions ``a_1 .. a_T`` ``(T, n_act)``: the arrays :meth:`step` writes (not
+        copies); rows after :attr:`steps_done` are stale."""
+        return self._states, self._actions
+
+    @property
+    def steps_done(self) -> int:
+        """Steps executed in the current episode (``t``; 0 after reset)."""
+        return self._t
+
+    def executed_until(self, t: int, *, unstable: bool) -> np.ndarray:
+        """Record that a driver executed steps ``steps_done + 1 .. t`` into
+        :attr:`episode_buffers`, ``unstable`` if the last of them went unstable.
+
+        As :meth:`step` would, the episode then ends (when unstable or ``t == T``) and the
+        observation is that of the current state (unless unstable: then it stays the last
+        stable one). Returns that observation (a copy).
+        """
+        if self._last_obs is None or self._ended:
+            raise RuntimeError(f"{self.name}: no episode is running; call reset()")
+        if not self._t <= t <= self.episode_length:
+            raise ValueError(
+                f"{self.name}: executed_until needs steps_done = {self._t} <= t <= "
+                f"T = {self.episode_length}, got t = {t!r}"
+            )
+        self._t = t
+        self._ended = unstable or t == self.episode_length
+        if not unstable:
+            self._last_obs = self._observation()
+        return self._last_obs.copy()
+
     # ------------------------------------------------------------------ rendering
 
     def render(self) -> np.ndarray | None:

@@ -156,12 +156,19 @@ class EpisodicEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Draw (or set, with ``options={"context": c}``) the context of the next episode."""
+        _, info = self._reset_task(seed, options)
+        return self.context, info
+
+    def _reset_task(
+        self, seed: int | None, options: dict[str, Any] | None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset the step env for a new episode; its ``(observation, info)``."""
         super().reset(seed=seed)
         self.task_env.owner_name = self.name
-        _, info = self.task_env.reset(seed=seed, options=options)
+        reset = self.task_env.reset(seed=seed, options=options)
         self._frames = []
         self._ready = True
-        return self.context, info
+        return reset
 
     def step(self, action) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Execute the whole episode of MP weights ``action``; returns ``terminated=True``."""
@@ -173,82 +180,121 @@ class EpisodicEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         return self.context, float(info["step_rewards"].sum()), True, False, info
 
     def _rollout(self, weights: np.ndarray) -> dict[str, Any]:
-        env, pd = self.task_env, self.controller
+        """The episode of ``weights``: one segment from step 0 to ``T``; its ``info``."""
+        env = self.task_env
         T, data = env.episode_length, env.data
         q0 = data.qpos[env.controlled_qpos].copy()
         qd0 = data.qvel[env.controlled_qvel].copy()
-        with np.errstate(over="ignore", invalid="ignore"):  # overflow is caught below
+        with np.errstate(over="ignore", invalid="ignore"):  # overflow is caught by _segment
             q_des, qd_des = self.mp.trajectory(weights, q0, qd0)
+        states = np.empty((T + 1, env.state_dim))
+        states[0] = env.episode_buffers[0][0]
+        actions = np.zeros((T, len(q0)))
+        info = self._segment(q_des, qd_des, states, actions, 0)
+        if self.render_mode is not None:
+            self._frames.append(env.render())
+        info.update(initial_position=q0, initial_velocity=qd0, context=self.context)
+        return info
+
+    def _segment(
+        self,
+        q_des: np.ndarray,
+        qd_des: np.ndarray,
+        states: np.ndarray,
+        actions: np.ndarray,
+        start: int,
+    ) -> dict[str, Any]:
+        """Track a plan from step ``start`` and score it: the segment's ``info``.
+
+        The plan ``q_des``, ``qd_des`` ``(n, dof)`` is the desired trajectory at steps
+        ``start + 1 .. stop = start + n``; the steps whose desired trajectory or PD feedforward
+        is not finite are not executed (the segment goes unstable at the first of them).
+        ``states`` holds ``e_0 .. e_start`` and ``actions`` ``a_1 .. a_start`` (at least
+        ``stop + 1`` / ``stop`` rows); the segment's rows are written in place.
+
+        Returns ``desired_trajectory`` (non-finite rows 0), ``states``, ``actions``,
+        ``step_rewards`` (the segment's rows, copies), ``initial_state`` (``e_start``) and
+        the entries of :meth:`_score`.
+        """
+        env, pd = self.task_env, self.controller
+        n = len(q_des)
+        stop = start + n
+        with np.errstate(over="ignore", invalid="ignore"):
             feedforward = pd.feedforward(q_des, qd_des)
         desired = np.concatenate([q_des, qd_des], axis=1)
         # steps whose desired trajectory and PD feedforward are finite, i.e. can be executed
         finite = np.isfinite(desired).all(axis=1) & np.isfinite(feedforward).all(axis=1)
-        n_finite = T if finite.all() else int(finite.argmin())
-        states = np.empty((T + 1, env.state_dim))
-        states[0] = env._states[0]
-        actions = np.zeros((T, len(q0)))
-        pos, vel = env.controlled_qpos, env.controlled_qvel
+        n_finite = n if finite.all() else int(finite.argmin())
+        data, pos, vel = env.data, env.controlled_qpos, env.controlled_qvel
         capture = self.render_mode == "rgb_array_list"
-        n_steps, unstable = T, n_finite < T
+        n_steps, unstable = n, n_finite < n
         with mujoco_warnings_logged():
-            for t in range(n_finite):
-                pd.act(feedforward[t], data.qpos[pos], data.qvel[vel], out=actions[t])
+            for i in range(n_finite):
+                t = start + i
+                pd.act(feedforward[i], data.qpos[pos], data.qvel[vel], out=actions[t])
                 if capture and t % self.render_every == 0:
                     self._frames.append(env.render())
                 if not env.advance(actions[t], states[t + 1]):
-                    n_steps, unstable = t + 1, True
+                    n_steps, unstable = i + 1, True
                     break
             else:
-                if unstable:
+                if unstable:  # the first non-finite step counts as the unstable one
                     n_steps = n_finite + 1
+                    actions[start + n_finite] = 0.0
         if unstable:
             desired[n_finite:] = 0.0
-        info, rewards = self._score(states, actions, n_steps, unstable)
-        if self.render_mode is not None:
-            self._frames.append(env.render())
+        info, rewards = self._score(states[: stop + 1], actions[:stop], start, n_steps, unstable)
         info.update(
             desired_trajectory=desired,
-            states=states[1:],
-            initial_state=states[0].copy(),
-            initial_position=q0,
-            initial_velocity=qd0,
-            actions=actions,
+            states=states[start + 1 : stop + 1].copy(),
+            initial_state=states[start].copy(),
+            actions=actions[start:stop].copy(),
             step_rewards=rewards,
-            context=self.context,
         )
         return info
 
     def _score(
-        self, states: np.ndarray, actions: np.ndarray, n_steps: int, unstable: bool
+        self,
+        states: np.ndarray,
+        actions: np.ndarray,
+        start: int,
+        n_steps: int,
+        unstable: bool,
     ) -> tuple[dict[str, Any], np.ndarray]:
-        """Step rewards and the scalar ``info`` of an episode that ran ``n_steps`` steps.
+        """Step rewards and the scalar ``info`` of the segment ``start + 1 .. stop`` that ran
+        ``n_steps`` of its steps.
 
-        ``states`` (T + 1, d_e) and ``actions`` (T, dof) are completed in place for an unstable
-        episode. A stable episode whose states or rewards are not finite (a safety net: MuJoCo
-        flags divergence before that) is scored as unstable at its first such step.
+        ``states`` ``(stop + 1, d_e)`` are ``e_0 .. e_stop``, ``actions`` ``(stop, dof)``
+        ``a_1 .. a_stop``; for an unstable segment their rows from the unstable step on are
+        completed in place (the last valid state, zero actions). A stable segment whose states
+        or rewards are not finite (a safety net: MuJoCo flags divergence before that) is
+        scored as unstable at its first such step. ``is_success`` is set at the episode's end
+        (``stop == T``) and for an unstable segment, where the task defines success.
         """
         env = self.task_env
-        T = env.episode_length
-        rewards = np.zeros(T)
+        stop = len(actions)
+        rewards = np.zeros(stop - start)
         info: dict[str, Any] = {}
         if not unstable:
-            terms = env.reward_terms(states, actions, 0)
+            terms = env.reward_terms(states, actions, start)
             rewards[:] = terms.pop("reward")
             info.update({key: float(value[-1]) for key, value in terms.items()})
-            finite = np.isfinite(states[1:]).all(axis=1) & np.isfinite(rewards)
+            finite = np.isfinite(states[start + 1 :]).all(axis=1) & np.isfinite(rewards)
             if finite.all() and all(map(np.isfinite, info.values())):
-                success = env.outcome(states, unstable=False)
-                if success is not None:
-                    info["is_success"] = bool(success)
-                info.update(n_steps=T, unstable=False)
+                if stop == env.episode_length:
+                    success = env.outcome(states, unstable=False)
+                    if success is not None:
+                        info["is_success"] = bool(success)
+                info.update(n_steps=stop - start, unstable=False)
                 return info, rewards
-            n_steps = int(finite.argmin()) + 1 if not finite.all() else T
+            n_steps = int(finite.argmin()) + 1 if not finite.all() else stop - start
             rewards[:] = 0.0
             info = {}
-        states[n_steps:] = states[n_steps - 1]
-        actions[n_steps:] = 0.0
+        end = start + n_steps
+        states[end:] = states[end - 1]
+        actions[end:] = 0.0
         if n_steps > 1:
-            rewards[: n_steps - 1] = env.reward_terms(states[:n_steps], actions[: n_steps - 1], 0)[
+            rewards[: n_steps - 1] = env.reward_terms(states[:end], actions[: end - 1], start)[
                 "reward"
             ]
         rewards[n_steps - 1] = env.unstable_penalty

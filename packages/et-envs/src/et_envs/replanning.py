@@ -16,12 +16,17 @@ when the simulation goes unstable (``terminated``, that step's reward is the tas
 ``unstable_penalty``; the observation is then that of the segment's start).
 
 Every segment runs the step env's own control, physics, recording and reward code on the step
-env's own episode buffers and counters, so the step env is left exactly as if it had been
-stepped with the same PD actions, and the rewards and observations are bitwise the step env's
-(cumulative metrics in ``info`` such as BoxPush's ``episode_energy`` are summed in another
-order and may differ in the last bit). That means reading and writing the step env's episode
-state (``_states``, ``_actions``, ``_t``, ``_ended``, ``_last_obs``), as the episodic env's
-tight loop reads ``_states``.
+env's own episode buffers (:attr:`~et_envs.base.TaskEnv.episode_buffers`) and reports the steps
+to it (:meth:`~et_envs.base.TaskEnv.executed_until`), so the step env is left exactly as if it
+had been stepped with the same PD actions, and the rewards and observations are bitwise the
+step env's (cumulative metrics in ``info`` such as BoxPush's ``episode_energy`` are summed in
+another order and may differ in the last bit). A segment is tracked and scored by the code
+that runs the episodic env's whole episode (``EpisodicEnv._segment``), with its guarantees:
+a plan whose desired trajectory or PD feedforward is not finite (weights so large that the
+ProDMP overflows) goes unstable at its first such step, which is not executed; MuJoCo's
+warnings go to :data:`~et_envs.base.MUJOCO_LOGGER`; a segment whose states or rewards are not
+finite is scored as unstable there; the returned observation, reward and ``info`` arrays are
+always finite.
 
 ``info`` of ``step`` (n = the plan's steps, ``stop - start``):
 
@@ -31,7 +36,7 @@ tight loop reads ``_states``.
 - ``plan``: the plan's index (0-based); ``start_step``: ``start``, the steps executed before;
   ``n_steps``: steps executed in this segment (``n`` unless the simulation went unstable; as in
   :class:`~et_envs.episodic.EpisodicEnv` the rows after it repeat the last valid state and
-  hold zero actions and rewards);
+  hold zero actions and rewards, and non-finite rows of ``desired_trajectory`` are 0);
 - ``initial_position``, ``initial_velocity``: ``(dof,)``, the plan's start conditions;
   ``initial_state``: ``(d_e,)``, the recorded state at ``start``; ``context``; ``unstable``;
 - every reward component / task metric of the segment's last step, and ``is_success`` at the
@@ -100,12 +105,12 @@ class ReplanningEnv(EpisodicEnv):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Start an episode (``options={"context": c}`` sets the context); returns the step
         env's observation and reset info."""
-        _, info = super().reset(seed=seed, options=options)
+        observation, info = self._reset_task(seed, options)
         env = self.task_env
         self._plan = 0
         self._start_position = env.data.qpos[env.controlled_qpos].copy()
         self._start_velocity = env.data.qvel[env.controlled_qvel].copy()
-        return env._last_obs.copy(), info
+        return observation, info
 
     def step(self, action) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Plan with weights ``action`` and execute the plan's segment of the episode."""
@@ -116,87 +121,34 @@ class ReplanningEnv(EpisodicEnv):
             )
         weights = checked_vector("MP weights", self.name, action, self.action_space.shape)
         env = self.task_env
-        T, start = env.episode_length, env._t
+        T, start = env.episode_length, env.steps_done
         last_plan = self._plan + 1 == self.max_plans
         stop = T if last_plan else min(start + self.replan_every, T)
-        q_des, qd_des = self.mp.trajectory(
-            weights, self._start_position, self._start_velocity, start, stop
-        )
-        info = self._segment(q_des, qd_des, start)
-        self._plan += 1
-        self._start_position, self._start_velocity = q_des[-1].copy(), qd_des[-1].copy()
-        end = start + info["n_steps"]
-        env._t = end
-        terminated = truncated = False
-        if info["unstable"]:
-            terminated = True
-        else:
-            env._last_obs = env._observation()
-            if end == T:
-                success = env.is_success(env._states)
-                if success is not None:
-                    info["is_success"] = bool(success)
-                terminated = bool(success) and env.terminates_on_success
-                truncated = not terminated
-        if terminated or truncated:
-            env._ended, self._ready = True, False
-            if self.render_mode == "rgb_array_list":
-                self._frames.append(env.render())
-        reward = float(info["step_rewards"].sum())
-        return env._last_obs.copy(), reward, terminated, truncated, info
-
-    def _segment(self, q_des: np.ndarray, qd_des: np.ndarray, start: int) -> dict[str, Any]:
-        """Track the plan from step ``start`` on the step env's buffers; the segment's info."""
-        env, pd = self.task_env, self.controller
-        data, states, actions = env.data, env._states, env._actions
-        n = len(q_des)
-        feedforward = pd.feedforward(q_des, qd_des)
-        pos, vel = env.controlled_qpos, env.controlled_qvel
-        capture = self.render_mode == "rgb_array_list"
-        n_steps, unstable = n, False
-        for i in range(n):
-            t = start + i
-            pd.act(feedforward[i], data.qpos[pos], data.qvel[vel], out=actions[t])
-            if capture and t % self.render_every == 0:
-                self._frames.append(env.render())
-            if not env.advance(actions[t], states[t + 1]):
-                n_steps, unstable = i + 1, True
-                break
-        end = start + n_steps
-        rewards = np.zeros(n)
-        info: dict[str, Any] = {}
-        if unstable:
-            if n_steps > 1:
-                rewards[: n_steps - 1] = env.reward_terms(states[:end], actions[: end - 1], start)[
-                    "reward"
-                ]
-            rewards[n_steps - 1] = env.unstable_penalty
-            if env.is_success(states[: end + 1]) is not None:
-                info["is_success"] = False
-        else:
-            terms = env.reward_terms(states[: end + 1], actions[:end], start)
-            rewards[:] = terms.pop("reward")
-            info.update({key: float(value[-1]) for key, value in terms.items()})
-        segment_states = states[start + 1 : start + 1 + n].copy()
-        segment_actions = actions[start : start + n].copy()
-        if unstable:
-            segment_states[n_steps - 1 :] = states[end - 1]
-            segment_actions[n_steps:] = 0.0
+        with np.errstate(over="ignore", invalid="ignore"):  # overflow is caught by _segment
+            q_des, qd_des = self.mp.trajectory(
+                weights, self._start_position, self._start_velocity, start, stop
+            )
+        states, actions = env.episode_buffers
+        info = self._segment(q_des, qd_des, states, actions, start)
         info.update(
-            desired_trajectory=np.concatenate([q_des, qd_des], axis=1),
-            states=segment_states,
-            initial_state=states[start].copy(),
             initial_position=self._start_position,
             initial_velocity=self._start_velocity,
-            actions=segment_actions,
-            step_rewards=rewards,
             context=self.context,
             plan=self._plan,
             start_step=start,
-            n_steps=n_steps,
-            unstable=unstable,
         )
-        return info
+        self._plan += 1
+        self._start_position, self._start_velocity = q_des[-1].copy(), qd_des[-1].copy()
+        end, unstable = start + info["n_steps"], info["unstable"]
+        observation = env.executed_until(end, unstable=unstable)
+        success = bool(info.get("is_success")) and env.terminates_on_success
+        terminated = unstable or (end == T and success)
+        truncated = end == T and not terminated
+        if terminated or truncated:
+            self._ready = False
+            if self.render_mode == "rgb_array_list":
+                self._frames.append(env.render())
+        return observation, float(info["step_rewards"].sum()), terminated, truncated, info
 
 
 def make_episodic_env(
