@@ -131,6 +131,7 @@ def test_imagination_moves_policy_to_the_optimum_inside_the_trust_region(update)
             promp,
             contexts,
             q0,
+            q0,
             update=update,
             trust_region=region,
             entropy_bonus=0.0,
@@ -158,6 +159,7 @@ def test_no_trust_region_ablation_uses_entropy_bonus():
         promp,
         context,
         q0,
+        q0,
         update="backprop",
         trust_region=None,
         entropy_bonus=0.5,
@@ -171,6 +173,7 @@ def test_no_trust_region_ablation_uses_entropy_bonus():
             promp,
             context,
             q0,
+            q0,
             update="backprop",
             trust_region=TrustRegionConfig(),
             entropy_bonus=0.0,
@@ -182,13 +185,15 @@ def test_no_trust_region_ablation_uses_entropy_bonus():
 
 def test_buffer_add_sample_and_checks():
     buffer = EpisodeBuffer(3, context_dim=2, weight_dim=4, dof=2, horizon=5, state_dim=3)
-    buffer.add(np.ones(2), np.zeros(4), np.zeros(2), np.zeros((5, 3)), -1.0)
+    buffer.add(np.ones(2), np.zeros(4), np.zeros(2), np.zeros(2), np.zeros((5, 3)), -1.0)
     batch = buffer.sample(6, torch.Generator().manual_seed(0))
     assert batch.states.shape == (6, 5, 3) and torch.all(batch.returns == -1.0)
     with pytest.raises(ValueError, match=r"states must have shape \(5, 3\)"):
-        buffer.add(np.ones(2), np.zeros(4), np.zeros(2), np.zeros((4, 3)), 0.0)
+        buffer.add(np.ones(2), np.zeros(4), np.zeros(2), np.zeros(2), np.zeros((4, 3)), 0.0)
     with pytest.raises(ValueError, match="NaN"):
-        buffer.add(np.ones(2) * np.nan, np.zeros(4), np.zeros(2), np.zeros((5, 3)), 0.0)
+        buffer.add(
+            np.ones(2) * np.nan, np.zeros(4), np.zeros(2), np.zeros(2), np.zeros((5, 3)), 0.0
+        )
     other = EpisodeBuffer(3, 2, 4, 2, 5, 3)
     other.load_state_dict(buffer.state_dict())
     assert len(other) == 1 and torch.equal(other.all().context, buffer.all().context)

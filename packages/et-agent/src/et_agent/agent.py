@@ -25,7 +25,7 @@ from et_agent.buffer import EpisodeBatch, EpisodeBuffer
 from et_agent.config import TrainConfig
 from et_agent.imagination import policy_loss
 from et_agent.loop import Collector, Stats, TrainingDiverged, finite_stats
-from et_agent.movement import TorchProMP
+from et_agent.movement import torch_primitive
 from et_agent.policy import EMAPolicy, GaussianPolicy, NumpyPolicy
 from et_agent.world_model import ModelBatch, WorldModel, fit_step
 
@@ -39,7 +39,8 @@ class EpisodeTransformer:
 
     Args:
         config: the run's configuration (its algorithm and network fields are used here).
-        env: the episodic env it will act in (shapes, ProMP basis and recorded-state size).
+        env: the episodic env it will act in (shapes, movement primitive ``env.unwrapped.mp``,
+            ProMP or ProDMP, and recorded-state size).
         capacity: most episodes the buffer holds (the run's budget in episodes).
     """
 
@@ -48,19 +49,19 @@ class EpisodeTransformer:
         torch.manual_seed(config.seed)
         self.generator = torch.Generator().manual_seed(config.seed)
         episodic = env.unwrapped
-        self.promp = TorchProMP(episodic.promp)
+        self.mp = torch_primitive(episodic.mp)
         context_dim = env.observation_space.shape[0]
         weight_dim = env.action_space.shape[0]
-        self.horizon = episodic.promp.T
+        self.horizon = episodic.mp.T
         self.policy = GaussianPolicy(context_dim, weight_dim, config.policy)
         self.old_policy = EMAPolicy(self.policy, config.ema_decay)
         self.model = WorldModel(
-            context_dim, self.horizon, 2 * self.promp.dof, episodic.state_dim, config.model
+            context_dim, self.horizon, 2 * self.mp.dof, episodic.state_dim, config.model
         )
         self.policy_optimizer = torch.optim.Adam(self.policy.parameters(), lr=config.policy_lr)
         self.model_optimizer = torch.optim.Adam(self.model.parameters(), lr=config.model_lr)
         self.buffer = EpisodeBuffer(
-            capacity, context_dim, weight_dim, self.promp.dof, self.horizon, episodic.state_dim
+            capacity, context_dim, weight_dim, self.mp.dof, self.horizon, episodic.state_dim
         )
         self._sample = NumpyPolicy(lambda context: self.act(context, deterministic=False))
 
@@ -81,7 +82,12 @@ class EpisodeTransformer:
             episodes.contexts, episodes.weights, episodes.returns, episodes.infos, strict=True
         ):
             self.buffer.add(
-                context, weights, info["initial_position"], info["states"], episode_return
+                context,
+                weights,
+                info["initial_position"],
+                info["initial_velocity"],
+                info["states"],
+                episode_return,
             )
 
     # ------------------------------------------------------------------ Algorithm 1
@@ -114,7 +120,7 @@ class EpisodeTransformer:
 
     def desired(self, batch: EpisodeBatch) -> Tensor:
         """Desired trajectories ``(B, T, 2 dof)`` of a batch, recomputed from its weights."""
-        return self.promp(batch.weights, batch.q0)
+        return self.mp(batch.weights, batch.q0, batch.qd0)
 
     def update_model(self, batch: EpisodeBatch) -> Stats:
         """One world-model step on ``batch`` (Eq. 4); ``model_loss``, ``model_return_loss``,
@@ -157,9 +163,10 @@ class EpisodeTransformer:
                 self.policy,
                 self.old_policy,
                 predict_normalised_return,
-                self.promp,
+                self.mp,
                 batch.context,
                 batch.q0,
+                batch.qd0,
                 update="reinforce" if config.update == "trust-region-reinforce" else "backprop",
                 trust_region=None if config.update == "entropy-backprop" else config.trust_region,
                 entropy_bonus=config.entropy_bonus,

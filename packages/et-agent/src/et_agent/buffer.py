@@ -1,8 +1,9 @@
 """Episode dataset: everything the world model learns from, one row per episode.
 
-Episodes are stored as the MP weights and start positions that produced them, not as desired
-trajectories: ``tau = psi(w, q0)`` is recomputed per batch by the torch ProMP, exactly and
-cheaply, so the buffer stays small (``T`` times smaller for the trajectory part).
+Episodes are stored as the MP weights and start state that produced them, not as desired
+trajectories: ``tau = psi(w, q0, qd0)`` is recomputed per batch by the torch movement primitive
+(ProMP or ProDMP; a ProMP ignores ``qd0``), exactly and cheaply, so the buffer stays small
+(``T`` times smaller for the trajectory part).
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
-FIELDS = ("context", "weights", "q0", "states", "returns")
+FIELDS = ("context", "weights", "q0", "qd0", "states", "returns")
 
 
 class EpisodeBatch(NamedTuple):
@@ -22,6 +23,7 @@ class EpisodeBatch(NamedTuple):
         context: ``(B, d_c)`` task contexts.
         weights: ``(B, d_w)`` MP weights that were executed.
         q0: ``(B, dof)`` start positions of the controlled joints.
+        qd0: ``(B, dof)`` their start velocities (``info["initial_velocity"]``).
         states: ``(B, T, d_e)`` recorded states ``e_1..e_T``.
         returns: ``(B,)`` episode returns.
     """
@@ -29,6 +31,7 @@ class EpisodeBatch(NamedTuple):
     context: Tensor
     weights: Tensor
     q0: Tensor
+    qd0: Tensor
     states: Tensor
     returns: Tensor
 
@@ -57,6 +60,7 @@ class EpisodeBuffer:
             "context": torch.zeros(capacity, context_dim),
             "weights": torch.zeros(capacity, weight_dim),
             "q0": torch.zeros(capacity, dof),
+            "qd0": torch.zeros(capacity, dof),
             "states": torch.zeros(capacity, horizon, state_dim),
             "returns": torch.zeros(capacity),
         }
@@ -65,11 +69,13 @@ class EpisodeBuffer:
     def __len__(self) -> int:
         return self.size
 
-    def add(self, context, weights, q0, states, episode_return: float) -> None:
+    def add(self, context, weights, q0, qd0, states, episode_return: float) -> None:
         """Append one episode; arrays in the shapes of :class:`EpisodeBatch` without ``B``."""
         if self.size == self.capacity:
             raise RuntimeError(f"EpisodeBuffer: full ({self.capacity} episodes)")
-        row = dict(context=context, weights=weights, q0=q0, states=states, returns=episode_return)
+        row = dict(
+            context=context, weights=weights, q0=q0, qd0=qd0, states=states, returns=episode_return
+        )
         for name, value in row.items():
             target = self._data[name][self.size]
             value = torch.as_tensor(value, dtype=target.dtype)

@@ -21,6 +21,9 @@ from et_agent.world_model import WorldModelConfig
 #: The policy-update rule: the paper's, or one of its ablations 1 and 3 (module imagination).
 Update = Literal["trust-region-backprop", "entropy-backprop", "trust-region-reinforce"]
 UPDATES: tuple[str, ...] = typing.get_args(Update)
+#: The episodic env's movement primitive (``et_envs.movement.MOVEMENT_PRIMITIVES``).
+Primitive = Literal["promp", "prodmp"]
+PRIMITIVES: tuple[str, ...] = typing.get_args(Primitive)
 
 #: Default desired-trajectory steps per token; k = 1 is the paper. Chosen from the
 #: benchmarks/perf_agent.py measurement quoted in the README ("Time patching").
@@ -33,6 +36,8 @@ class TrainConfig:
 
     Attributes:
         task: an episodic env id, e.g. ``ET/Reacher5d-sparse-episodic-v0``.
+        mp: its movement primitive, ``gymnasium.make(task, mp=mp)``: ``"promp"`` (the paper)
+            or ``"prodmp"`` (``et_envs.movement.ProDMP``; the agent unrolls the same one).
         seed: seeds torch, the batch sampler and the env's context sampling.
         env_steps: budget in environment transitions (one episode = ``T`` transitions),
             the seed episodes included.
@@ -62,6 +67,7 @@ class TrainConfig:
     """
 
     task: str = "ET/Reacher5d-sparse-episodic-v0"
+    mp: Primitive = "promp"
     seed: int = 0
     env_steps: int = 400_000
     batch_size: int = 64
@@ -130,6 +136,8 @@ class TrainConfig:
                 )
         if self.update not in UPDATES:
             raise ConfigError(f"TrainConfig.update must be one of {UPDATES}, got {self.update!r}")
+        if self.mp not in PRIMITIVES:
+            raise ConfigError(f"TrainConfig.mp must be one of {PRIMITIVES}, got {self.mp!r}")
 
 
 class ConfigError(ValueError):

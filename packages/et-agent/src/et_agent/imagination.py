@@ -1,6 +1,7 @@
 """Policy losses computed purely in the world model's imagination (paper §3.2, Eq. 6).
 
-``policy_loss`` samples MP weights for a batch of contexts, unrolls them with the torch ProMP,
+``policy_loss`` samples MP weights for a batch of contexts, unrolls them with the torch movement
+primitive (``et_agent.movement``: ProMP or ProDMP),
 scores them with a differentiable return predictor and returns the loss whose gradient trains
 the policy. The predictor is any callable ``(context (B, d_c), desired (B, T, 2 dof)) ->
 return (B,)``: the world model in training, a known function in tests.
@@ -25,7 +26,6 @@ import torch
 from torch import Tensor
 
 from et_agent.gaussian import Gaussian
-from et_agent.movement import TorchProMP
 from et_agent.trust_region import TrustRegionConfig, project, projection_stats, trust_region_loss
 
 ReturnPredictor = Callable[[Tensor, Tensor], Tensor]
@@ -35,9 +35,10 @@ def policy_loss(
     policy: Callable[[Tensor], Gaussian],
     old_policy: Callable[[Tensor], Gaussian] | None,
     predict_return: ReturnPredictor,
-    promp: TorchProMP,
+    primitive: Callable[[Tensor, Tensor, Tensor], Tensor],
     context: Tensor,
     q0: Tensor,
+    qd0: Tensor,
     *,
     update: str,
     trust_region: TrustRegionConfig | None,
@@ -50,8 +51,10 @@ def policy_loss(
         policy: ``context -> Gaussian`` over MP weights (the one being trained).
         old_policy: the EMA old policy; required with a trust region, ignored without.
         predict_return: differentiable return predictor (see the module docstring).
-        promp: the torch ProMP of the task.
-        context: ``(B, d_c)``; q0: ``(B, dof)`` start positions for those contexts.
+        primitive: the task's torch movement primitive, ``(w, q0, qd0) -> (B, T, 2 dof)``
+            (``et_agent.movement.torch_primitive``).
+        context: ``(B, d_c)``; q0, qd0: ``(B, dof)`` start positions and velocities for those
+            contexts.
         update: ``"backprop"`` or ``"reinforce"``.
         trust_region: projection settings, or ``None`` for the no-trust-region ablation.
         entropy_bonus: entropy weight, used only without a trust region.
@@ -68,7 +71,7 @@ def policy_loss(
         if update != "backprop":
             raise ValueError(f"policy_loss: update {update!r} needs a trust region")
         weights = dist.rsample(generator=generator)
-        predicted = predict_return(context, promp(weights, q0))
+        predicted = predict_return(context, primitive(weights, q0, qd0))
         loss = -predicted.mean() - entropy_bonus * dist.entropy().mean()
         stats["predicted_return"] = predicted.mean().item()
         return loss, stats
@@ -80,12 +83,12 @@ def policy_loss(
     tr_loss = trust_region_loss(dist, projected, trust_region)
     if update == "backprop":
         weights = projected.rsample(generator=generator)
-        predicted = predict_return(context, promp(weights, q0))
+        predicted = predict_return(context, primitive(weights, q0, qd0))
         objective = -predicted.mean()
     elif update == "reinforce":
         with torch.no_grad():
             weights = projected.rsample(generator=generator)
-            predicted = predict_return(context, promp(weights, q0))
+            predicted = predict_return(context, primitive(weights, q0, qd0))
             advantage = (predicted - predicted.mean()) / (predicted.std() + 1e-8)
         objective = -(projected.log_prob(weights) * advantage).mean()
     else:

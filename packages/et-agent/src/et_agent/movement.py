@@ -1,9 +1,10 @@
 """Differentiable trajectory generators on the basis matrices of ``et_envs.movement``.
 
 ``TorchProMP`` is built from an ``et_envs.movement.ProMP``, ``TorchProDMP`` from an
-``et_envs.movement.ProDMP``. The basis is computed once, by et_envs (NumPy); this module only
-turns it into torch buffers, so the agent unrolls exactly the trajectories the episodic env
-executes.
+``et_envs.movement.ProDMP``; :func:`torch_primitive` picks the one for an episodic env's ``mp``.
+Both are called as ``module(w, q0, qd0)`` (a ProMP ignores ``qd0``, as the NumPy one does).
+The basis is computed once, by et_envs (NumPy); this module only turns it into torch buffers,
+so the agent unrolls exactly the trajectories the episodic env executes.
 """
 
 from __future__ import annotations
@@ -47,13 +48,15 @@ class TorchProMP(nn.Module):
         """Length of the flat weight vector, ``dof * n_basis``."""
         return self.dof * self.n_basis
 
-    def forward(self, w: Tensor, q0: Tensor) -> Tensor:
+    def forward(self, w: Tensor, q0: Tensor, qd0: Tensor | None = None) -> Tensor:
         """Desired trajectory for joint-major flat weights.
 
         Args:
             w: shape ``(B, dof * n_basis)``; ``w[:, j * n_basis + i]`` weights basis ``i`` of joint
                 ``j`` (radians or metres).
             q0: shape ``(B, dof)``, the controlled joints' positions at reset.
+            qd0: ignored (one signature for every primitive; a ProMP's start velocity is that
+                of its basis).
 
         Returns:
             shape ``(B, T, 2 * dof)``: ``q_des`` in ``[..., :dof]``, ``qd_des`` (per second) in
@@ -166,3 +169,16 @@ class TorchProDMP(nn.Module):
         q_des = y_pos[:, :1] * c1 + y_pos[:, 1:] * c2 + forced_pos[:, 1:]
         qd_des = y_vel[:, :1] * c1 + y_vel[:, 1:] * c2 + forced_vel[:, 1:]
         return torch.cat((q_des, qd_des), dim=-1)
+
+
+def torch_primitive(mp: ProMP | ProDMP, dtype: torch.dtype | None = None) -> nn.Module:
+    """The differentiable generator on the basis of ``mp`` (an episodic env's ``.mp``):
+    :class:`TorchProMP` for a ``ProMP``, :class:`TorchProDMP` for a ``ProDMP``; called as
+    ``module(w (B, d_w), q0 (B, dof), qd0 (B, dof)) -> (B, T, 2 dof)``."""
+    if isinstance(mp, ProMP):
+        return TorchProMP(mp, dtype)
+    if isinstance(mp, ProDMP):
+        return TorchProDMP(mp, dtype)
+    raise TypeError(
+        f"torch_primitive: expected an et_envs.movement.ProMP or ProDMP, got {type(mp).__name__}"
+    )

@@ -68,8 +68,8 @@ def budget(config: TrainConfig, horizon: int) -> tuple[int, int]:
 
 def build(config: TrainConfig) -> tuple[Loop, int]:
     """The agent and collector of a fresh run of ``config`` in a loop, and its iteration count."""
-    env = gymnasium.make(config.task)
-    episodes, iterations = budget(config, env.unwrapped.promp.T)
+    env = gymnasium.make(config.task, mp=config.mp)
+    episodes, iterations = budget(config, env.unwrapped.mp.T)
     collector = Collector(env, seed=config.seed)
     agent = EpisodeTransformer(config, env, capacity=episodes)
     return Loop(agent, collector), iterations
@@ -102,7 +102,7 @@ class _Run:
     def __init__(self, config: TrainConfig, out_dir: Path, loop: Loop, n_iterations: int):
         self.config, self.out_dir, self.loop = config, out_dir, loop
         self.n_iterations = n_iterations
-        self.eval_env = gymnasium.make(config.task)
+        self.eval_env = gymnasium.make(config.task, mp=config.mp)
         self.eval_contexts = evaluation_contexts(config.task, config.eval_episodes)
         self.rows: list[dict[str, float]] = []
         self.wall_s = 0.0

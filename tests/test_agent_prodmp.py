@@ -1,0 +1,72 @@
+"""The Episode Transformer on the ProDMP variant of an episodic id (``et-train --mp prodmp``)."""
+
+import csv
+
+import gymnasium
+import numpy as np
+import pytest
+import torch
+
+from et_agent.agent import EpisodeTransformer
+from et_agent.checkpoint import load_checkpoint
+from et_agent.cli import train_main
+from et_agent.config import ConfigError
+from et_agent.loop import Collector
+from et_agent.movement import TorchProDMP, TorchProMP, torch_primitive
+from et_agent.train import train
+from tests.test_train import REACHER, tiny
+
+pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
+
+
+def test_the_agent_unrolls_the_envs_primitive_from_q0_and_qd0():
+    env = gymnasium.make(REACHER, mp="prodmp")
+    agent = EpisodeTransformer(tiny(mp="prodmp"), env, capacity=4)
+    assert isinstance(agent.mp, TorchProDMP) and env.action_space.shape == (30,)
+    agent.collect(Collector(env, seed=0), 2)
+    rng = np.random.default_rng(0)
+    w, q0, qd0 = rng.normal(size=30), rng.normal(size=5), rng.normal(size=5)
+    agent.buffer.add(
+        np.zeros(2), w, q0, qd0, np.zeros((200, agent.buffer.all().states.shape[2])), 0
+    )
+    batch = agent.buffer.all()
+    assert torch.equal(batch.qd0[-1], torch.as_tensor(qd0, dtype=torch.float32))
+    desired = agent.desired(batch)[-1].double().numpy()
+    q_des, qd_des = env.unwrapped.mp.trajectory(w, q0, qd0)  # the env's own trajectory
+    np.testing.assert_allclose(desired, np.concatenate([q_des, qd_des], 1), atol=2e-4, rtol=1e-4)
+    promp_env = gymnasium.make(REACHER)
+    assert isinstance(EpisodeTransformer(tiny(), promp_env, capacity=2).mp, TorchProMP)
+    with pytest.raises(TypeError, match="ProMP or ProDMP"):
+        torch_primitive(object())
+    with pytest.raises(ConfigError, match="mp must be one of"):
+        tiny(mp="dmp")
+
+
+def test_a_prodmp_run_trains_and_resumes_bitwise(tmp_path):
+    config = tiny(mp="prodmp")
+    train(config, tmp_path / "straight", progress=False)
+    train(config, tmp_path / "resumed", progress=False, stop_after=7)
+    train(config, tmp_path / "resumed", progress=False, resume=True)
+    a = load_checkpoint(tmp_path / "straight" / "checkpoint.pt")
+    b = load_checkpoint(tmp_path / "resumed" / "checkpoint.pt")
+    for part in ("policy", "old_policy", "model"):
+        for name, tensor in a[part].items():
+            assert torch.equal(tensor, b[part][name]), f"{part}.{name}"
+    for name in ("weights", "qd0", "returns"):
+        assert torch.equal(a["buffer"][name], b["buffer"][name]), name
+    assert a["buffer"]["weights"].shape[1] == 30
+
+    def returns(run):
+        return [r["eval_return"] for r in csv.DictReader((tmp_path / run / "progress.csv").open())]
+
+    assert returns("straight") == returns("resumed")
+    assert all(np.isfinite(float(r)) for r in returns("straight"))
+
+
+def test_et_train_takes_mp_on_the_command_line(tmp_path):
+    flags = "--env-steps 3000 --n-seed 12 --n-pretrain 2 --batch-size 8 --eval-episodes 1"
+    model = "--model.d-model 16 --model.n-blocks 1 --model.n-heads 2 --model.time-patch 10"
+    argv = [*f"--task {REACHER} --mp prodmp {flags} {model} --threads 1".split()]
+    train_main([*argv, "--out", str(tmp_path), "--stop-after", "1"])
+    assert '"mp": "prodmp"' in (tmp_path / "config.json").read_text()
+    assert load_checkpoint(tmp_path / "checkpoint.pt")["buffer"]["weights"].shape[1] == 30
