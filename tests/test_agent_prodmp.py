@@ -70,3 +70,46 @@ def test_et_train_takes_mp_on_the_command_line(tmp_path):
     train_main([*argv, "--out", str(tmp_path), "--stop-after", "1"])
     assert '"mp": "prodmp"' in (tmp_path / "config.json").read_text()
     assert load_checkpoint(tmp_path / "checkpoint.pt")["buffer"]["weights"].shape[1] == 30
+
+
+@pytest.mark.parametrize(
+    "task, lowest, highest",
+    [("Reacher5d", 0.0, 1e-12), ("HopperJump", 0.1, 0.3), ("BoxPush", 2.0, 3.0)],
+)
+def test_zero_prodmp_weights_go_to_the_joint_origin_not_hold_q0(task, lowest, highest):
+    """What the initial policy's mean (zero weights) does on a ProDMP (README)."""
+    env = gymnasium.make(
+        f"ET/{task}-sparse-episodic-v0"
+        if task != "HopperJump"
+        else f"ET/{task}-nonmarkov-episodic-v0",
+        mp="prodmp",
+    )
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.zeros(env.action_space.shape))
+    q_des, q0 = (
+        info["desired_trajectory"][:, : len(info["initial_position"])],
+        info["initial_position"],
+    )
+    assert lowest <= np.abs(q_des[-1] - q0).max() <= highest
+
+
+def spread(task: str, mp: str) -> float:
+    """Std of ``q_des`` over weights ~ N(0, 1) (the initial policy's), mean over steps and
+    joints, in rad."""
+    env = gymnasium.make(f"ET/{task}-episodic-v0", mp=mp)
+    env.reset(seed=0)
+    step_env, primitive = env.unwrapped.task_env, env.unwrapped.mp
+    q0 = step_env.data.qpos[step_env.controlled_qpos]
+    qd0 = step_env.data.qvel[step_env.controlled_qvel]
+    rng = np.random.default_rng(0)
+    samples = [
+        primitive.trajectory(rng.normal(size=env.action_space.shape), q0, qd0)[0]
+        for _ in range(200)
+    ]
+    return float(np.std(samples, axis=0).mean())
+
+
+@pytest.mark.parametrize("task", ["Reacher5d-sparse", "HopperJump-nonmarkov", "BoxPush-sparse"])
+def test_the_initial_std_spreads_a_prodmp_like_a_promp(task):
+    """init_std = 1 spreads a ProDMP's desired positions 1.05-1.35x as far as a ProMP's (README)."""
+    assert 1.05 < spread(task, "prodmp") / spread(task, "promp") < 1.35
