@@ -1,7 +1,5 @@
 """The Episode Transformer on the ProDMP variant of an episodic id (``et-train --mp prodmp``)."""
 
-import csv
-
 import gymnasium
 import numpy as np
 import pytest
@@ -13,7 +11,6 @@ from et_agent.cli import train_main
 from et_agent.config import ConfigError
 from et_agent.loop import Collector
 from et_agent.movement import TorchProDMP, TorchProMP, torch_primitive
-from et_agent.train import train
 from tests.test_train import REACHER, tiny
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
@@ -40,27 +37,6 @@ def test_the_agent_unrolls_the_envs_primitive_from_q0_and_qd0():
         torch_primitive(object())
     with pytest.raises(ConfigError, match="mp must be one of"):
         tiny(mp="dmp")
-
-
-def test_a_prodmp_run_trains_and_resumes_bitwise(tmp_path):
-    config = tiny(mp="prodmp")
-    train(config, tmp_path / "straight", progress=False)
-    train(config, tmp_path / "resumed", progress=False, stop_after=7)
-    train(config, tmp_path / "resumed", progress=False, resume=True)
-    a = load_checkpoint(tmp_path / "straight" / "checkpoint.pt")
-    b = load_checkpoint(tmp_path / "resumed" / "checkpoint.pt")
-    for part in ("policy", "old_policy", "model"):
-        for name, tensor in a[part].items():
-            assert torch.equal(tensor, b[part][name]), f"{part}.{name}"
-    for name in ("weights", "qd0", "returns"):
-        assert torch.equal(a["buffer"][name], b["buffer"][name]), name
-    assert a["buffer"]["weights"].shape[1] == 30
-
-    def returns(run):
-        return [r["eval_return"] for r in csv.DictReader((tmp_path / run / "progress.csv").open())]
-
-    assert returns("straight") == returns("resumed")
-    assert all(np.isfinite(float(r)) for r in returns("straight"))
 
 
 def test_et_train_takes_mp_on_the_command_line(tmp_path):

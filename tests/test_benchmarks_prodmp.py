@@ -67,3 +67,11 @@ def test_a_prodmp_run_trains_and_never_mixes_with_a_promp_run(tmp_path):
     (run_dir / "done").unlink()  # pretend it is unfinished: a ProMP run must not resume it
     outcome = execute(spec(), tmp_path, threads=1)
     assert outcome.status == "failed" and "different config" in outcome.message
+
+
+def test_et_takes_mp_like_bb_trpl():
+    resolve = get_method("et").resolve
+    base = RunSpec(method="et", task=TASK, seed=0, env_steps=10_000, eval_every=1000)
+    assert "mp" not in resolve(base)  # run folders of before TrainConfig.mp still resume
+    prodmp = RunSpec(**{**base.to_json(), "overrides": (("mp", "prodmp"),)})
+    assert resolve(prodmp)["mp"] == "prodmp"

@@ -232,8 +232,9 @@ def test_short_run_end_to_end_writes_every_artefact(tmp_path):
     assert np.isfinite(float(rows[-1]["model_loss"]))
 
 
-def test_resumed_training_equals_uninterrupted_training(tmp_path):
-    config = tiny()
+@pytest.mark.parametrize("mp", ["promp", "prodmp"])
+def test_resumed_training_equals_uninterrupted_training(tmp_path, mp):
+    config = tiny(mp=mp)
     train(config, tmp_path / "straight", progress=False)
     train(config, tmp_path / "resumed", progress=False, stop_after=7)
     partial = load_checkpoint(tmp_path / "resumed" / "checkpoint.pt")
@@ -244,7 +245,8 @@ def test_resumed_training_equals_uninterrupted_training(tmp_path):
     for part in ("policy", "old_policy", "model"):
         for name, tensor in a[part].items():
             assert torch.equal(tensor, b[part][name]), f"{part}.{name}"
-    assert torch.equal(a["buffer"]["returns"], b["buffer"]["returns"])
+    for name in ("weights", "qd0", "returns"):
+        assert torch.equal(a["buffer"][name], b["buffer"][name]), name
 
     def returns(run):
         return [r["eval_return"] for r in csv.DictReader((tmp_path / run / "progress.csv").open())]

@@ -14,7 +14,8 @@ Set by the harness: ``seed``, ``env_steps``, ``eval_episodes``, ``eval_every`` (
 ``spec.eval_every // (n_collect * T)``, at least 1) and ``threads = 1`` unless overridden
 (parallel runs must not oversubscribe the cores). Other ``TrainConfig`` fields:
 ``--set et.NAME=VALUE``; a nested config takes a table of the fields to change
-(``--set 'et.model={d_model=32, n_blocks=1}'``).
+(``--set 'et.model={d_model=32, n_blocks=1}'``). ``--set et.mp=prodmp`` trains and evaluates on
+the ProDMP variant of the episodic id; the resolved config records ``mp`` only when it is set.
 """
 
 from __future__ import annotations
@@ -57,7 +58,10 @@ def config(spec: RunSpec) -> et_config.TrainConfig:
 
 
 def resolve(spec: RunSpec) -> dict[str, Any]:
-    return dataclasses.asdict(config(spec))
+    resolved = dataclasses.asdict(config(spec))
+    if "mp" not in dict(spec.overrides):  # as before TrainConfig.mp: earlier runs still resume
+        del resolved["mp"]
+    return resolved
 
 
 def run(run: Run) -> None:
@@ -65,7 +69,7 @@ def run(run: Run) -> None:
     run_config = config(spec)
     torch.set_num_threads(run_config.threads)
     loop, n_iterations = build(run_config)
-    evaluator = Evaluator(run.task, spec.eval_episodes)
+    evaluator = Evaluator(run.task, spec.eval_episodes, env_kwargs={"mp": run_config.mp})
     try:
         recorder = Recorder(run)
         checkpoint = recorder.restore()
