@@ -131,6 +131,7 @@ def test_imagination_moves_policy_to_the_optimum_inside_the_trust_region(update)
             promp,
             contexts,
             q0,
+            q0,
             update=update,
             trust_region=region,
             entropy_bonus=0.0,
@@ -158,6 +159,7 @@ def test_no_trust_region_ablation_uses_entropy_bonus():
         promp,
         context,
         q0,
+        q0,
         update="backprop",
         trust_region=None,
         entropy_bonus=0.5,
@@ -171,6 +173,7 @@ def test_no_trust_region_ablation_uses_entropy_bonus():
             promp,
             context,
             q0,
+            q0,
             update="backprop",
             trust_region=TrustRegionConfig(),
             entropy_bonus=0.0,
@@ -182,13 +185,15 @@ def test_no_trust_region_ablation_uses_entropy_bonus():
 
 def test_buffer_add_sample_and_checks():
     buffer = EpisodeBuffer(3, context_dim=2, weight_dim=4, dof=2, horizon=5, state_dim=3)
-    buffer.add(np.ones(2), np.zeros(4), np.zeros(2), np.zeros((5, 3)), -1.0)
+    buffer.add(np.ones(2), np.zeros(4), np.zeros(2), np.zeros(2), np.zeros((5, 3)), -1.0)
     batch = buffer.sample(6, torch.Generator().manual_seed(0))
     assert batch.states.shape == (6, 5, 3) and torch.all(batch.returns == -1.0)
     with pytest.raises(ValueError, match=r"states must have shape \(5, 3\)"):
-        buffer.add(np.ones(2), np.zeros(4), np.zeros(2), np.zeros((4, 3)), 0.0)
+        buffer.add(np.ones(2), np.zeros(4), np.zeros(2), np.zeros(2), np.zeros((4, 3)), 0.0)
     with pytest.raises(ValueError, match="NaN"):
-        buffer.add(np.ones(2) * np.nan, np.zeros(4), np.zeros(2), np.zeros((5, 3)), 0.0)
+        buffer.add(
+            np.ones(2) * np.nan, np.zeros(4), np.zeros(2), np.zeros(2), np.zeros((5, 3)), 0.0
+        )
     other = EpisodeBuffer(3, 2, 4, 2, 5, 3)
     other.load_state_dict(buffer.state_dict())
     assert len(other) == 1 and torch.equal(other.all().context, buffer.all().context)
@@ -227,8 +232,9 @@ def test_short_run_end_to_end_writes_every_artefact(tmp_path):
     assert np.isfinite(float(rows[-1]["model_loss"]))
 
 
-def test_resumed_training_equals_uninterrupted_training(tmp_path):
-    config = tiny()
+@pytest.mark.parametrize("mp", ["promp", "prodmp"])
+def test_resumed_training_equals_uninterrupted_training(tmp_path, mp):
+    config = tiny(mp=mp)
     train(config, tmp_path / "straight", progress=False)
     train(config, tmp_path / "resumed", progress=False, stop_after=7)
     partial = load_checkpoint(tmp_path / "resumed" / "checkpoint.pt")
@@ -239,7 +245,8 @@ def test_resumed_training_equals_uninterrupted_training(tmp_path):
     for part in ("policy", "old_policy", "model"):
         for name, tensor in a[part].items():
             assert torch.equal(tensor, b[part][name]), f"{part}.{name}"
-    assert torch.equal(a["buffer"]["returns"], b["buffer"]["returns"])
+    for name in ("weights", "qd0", "returns"):
+        assert torch.equal(a["buffer"][name], b["buffer"][name]), name
 
     def returns(run):
         return [r["eval_return"] for r in csv.DictReader((tmp_path / run / "progress.csv").open())]
