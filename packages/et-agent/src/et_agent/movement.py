@@ -9,7 +9,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from et_envs.movement import ProMP
+from et_envs.movement import DMP, ProMP
 
 
 class TorchProMP(nn.Module):
@@ -75,3 +75,67 @@ class TorchProMP(nn.Module):
         q_des = q0.unsqueeze(1) + self.basis_pos @ weights
         qd_des = self.basis_vel @ weights
         return torch.cat((q_des, qd_des), dim=-1)
+
+
+class TorchDMP(nn.Module):
+    """Batched, differentiable rollout of one ``et_envs.movement.DMP`` (same constants, same
+    semi-implicit Euler integration; see that module for the equations).
+
+    Buffers ``centres`` and ``widths`` ``(n_basis,)`` are copies of the NumPy DMP's.
+
+    Args:
+        dmp: the et_envs DMP whose constants to use.
+        dtype: dtype of the buffers; ``None`` means ``torch.get_default_dtype()``.
+    """
+
+    centres: Tensor
+    widths: Tensor
+
+    def __init__(self, dmp: DMP, dtype: torch.dtype | None = None) -> None:
+        super().__init__()
+        if not isinstance(dmp, DMP):
+            raise TypeError(f"TorchDMP: expected an et_envs.movement.DMP, got {type(dmp)}")
+        dtype = torch.get_default_dtype() if dtype is None else dtype
+        self.dof, self.n_basis, self.n_steps = int(dmp.dof), int(dmp.n_basis), int(dmp.n_steps)
+        self.dt, self.substeps, self.tau = float(dmp.dt), int(dmp.substeps), float(dmp.tau)
+        self.alpha_z, self.beta_z, self.alpha_x = dmp.alpha_z, dmp.beta_z, dmp.alpha_x
+        self.register_buffer("centres", torch.tensor(dmp.centres.copy(), dtype=dtype))
+        self.register_buffer("widths", torch.tensor(dmp.widths.copy(), dtype=dtype))
+
+    @property
+    def num_weights(self) -> int:
+        return self.dof * self.n_basis
+
+    def forward(self, goal: Tensor, w: Tensor, y0: Tensor, yd0: Tensor) -> tuple[Tensor, Tensor]:
+        """Positions and velocities, each ``(B, n_steps, dof)``, at ``t_k = k dt``.
+
+        Args:
+            goal, y0, yd0: ``(B, dof)``: goal, start position, start velocity (per second).
+            w: ``(B, dof * n_basis)``, joint-major forcing weights.
+        """
+        batch = goal.shape[0]
+        for name, value in (("goal", goal), ("y0", y0), ("yd0", yd0)):
+            if value.shape != (batch, self.dof):
+                raise ValueError(
+                    f"TorchDMP: {name} must have shape (B, dof) = ({batch}, {self.dof}), "
+                    f"got {tuple(value.shape)}"
+                )
+        if w.shape != (batch, self.num_weights):
+            raise ValueError(
+                f"TorchDMP: w must have shape (B, {self.num_weights}), got {tuple(w.shape)}"
+            )
+        weights = w.reshape(batch, self.dof, self.n_basis)
+        tau, h = self.tau, self.dt / self.substeps
+        x, y, yd = 1.0, y0, yd0
+        positions, velocities = [], []
+        for _ in range(self.n_steps):
+            for _ in range(self.substeps):
+                psi = torch.exp(-self.widths * (x - self.centres) ** 2)
+                forcing = x * (goal - y0) * (weights @ psi) / psi.sum()
+                ydd = (self.alpha_z * (self.beta_z * (goal - y) - tau * yd) + forcing) / tau**2
+                yd = yd + h * ydd
+                y = y + h * yd
+                x = x - h * self.alpha_x * x / tau
+            positions.append(y)
+            velocities.append(yd)
+        return torch.stack(positions, dim=1), torch.stack(velocities, dim=1)
