@@ -67,3 +67,25 @@ def test_bad_shapes_are_named():
         dmp.trajectory(np.zeros(2), np.zeros(3), np.zeros(2), np.zeros(2))
     with pytest.raises(ValueError, match="goal must have shape"):
         TorchDMP(dmp)(torch.zeros(1, 3), torch.zeros(1, 10), torch.zeros(1, 2), torch.zeros(1, 2))
+
+
+def test_the_linear_responses_equal_a_direct_euler_integration():
+    dmp = DMP(dof=2, n_steps=6, dt=0.02, n_basis=3, substeps=4)
+    rng = np.random.default_rng(1)
+    goal, w, y0, yd0 = (
+        rng.normal(size=2),
+        rng.normal(size=6) * 30,
+        rng.normal(size=2),
+        rng.normal(size=2),
+    )
+    tau, h, x = dmp.tau, dmp.dt / dmp.substeps, 1.0
+    y, yd, expected = y0.copy(), yd0.copy(), []
+    for _ in range(dmp.n_steps):
+        for _ in range(dmp.substeps):
+            psi = np.exp(-dmp.widths * (x - dmp.centres) ** 2)
+            forcing = x * (goal - y0) * (w.reshape(2, 3) @ psi) / psi.sum()
+            yd = yd + h * (dmp.alpha_z * (dmp.beta_z * (goal - y) - tau * yd) + forcing) / tau**2
+            y = y + h * yd
+            x -= h * dmp.alpha_x * x / tau
+        expected.append(y.copy())
+    np.testing.assert_allclose(dmp.trajectory(goal, w, y0, yd0)[0], np.array(expected), atol=1e-12)

@@ -78,18 +78,20 @@ class TorchProMP(nn.Module):
 
 
 class TorchDMP(nn.Module):
-    """Batched, differentiable rollout of one ``et_envs.movement.DMP`` (same constants, same
-    semi-implicit Euler integration; see that module for the equations).
+    """Batched, differentiable rollout of one ``et_envs.movement.DMP``.
 
-    Buffers ``centres`` and ``widths`` ``(n_basis,)`` are copies of the NumPy DMP's.
+    Buffers ``basis_pos`` and ``basis_vel`` ``(n_steps, 3 + n_basis)`` are copies of the NumPy
+    DMP's exact responses of its Euler integrator to the per-joint inputs
+    ``[y0, yd0, g, (g - y0) w_1, ..., (g - y0) w_n]`` (see that module), so both integrate the
+    same system.
 
     Args:
-        dmp: the et_envs DMP whose constants to use.
+        dmp: the et_envs DMP whose responses to use.
         dtype: dtype of the buffers; ``None`` means ``torch.get_default_dtype()``.
     """
 
-    centres: Tensor
-    widths: Tensor
+    basis_pos: Tensor
+    basis_vel: Tensor
 
     def __init__(self, dmp: DMP, dtype: torch.dtype | None = None) -> None:
         super().__init__()
@@ -97,10 +99,8 @@ class TorchDMP(nn.Module):
             raise TypeError(f"TorchDMP: expected an et_envs.movement.DMP, got {type(dmp)}")
         dtype = torch.get_default_dtype() if dtype is None else dtype
         self.dof, self.n_basis, self.n_steps = int(dmp.dof), int(dmp.n_basis), int(dmp.n_steps)
-        self.dt, self.substeps, self.tau = float(dmp.dt), int(dmp.substeps), float(dmp.tau)
-        self.alpha_z, self.beta_z, self.alpha_x = dmp.alpha_z, dmp.beta_z, dmp.alpha_x
-        self.register_buffer("centres", torch.tensor(dmp.centres.copy(), dtype=dtype))
-        self.register_buffer("widths", torch.tensor(dmp.widths.copy(), dtype=dtype))
+        self.register_buffer("basis_pos", torch.tensor(dmp.basis_pos.copy(), dtype=dtype))
+        self.register_buffer("basis_vel", torch.tensor(dmp.basis_vel.copy(), dtype=dtype))
 
     @property
     def num_weights(self) -> int:
@@ -125,17 +125,7 @@ class TorchDMP(nn.Module):
                 f"TorchDMP: w must have shape (B, {self.num_weights}), got {tuple(w.shape)}"
             )
         weights = w.reshape(batch, self.dof, self.n_basis)
-        tau, h = self.tau, self.dt / self.substeps
-        x, y, yd = 1.0, y0, yd0
-        positions, velocities = [], []
-        for _ in range(self.n_steps):
-            for _ in range(self.substeps):
-                psi = torch.exp(-self.widths * (x - self.centres) ** 2)
-                forcing = x * (goal - y0) * (weights @ psi) / psi.sum()
-                ydd = (self.alpha_z * (self.beta_z * (goal - y) - tau * yd) + forcing) / tau**2
-                yd = yd + h * ydd
-                y = y + h * yd
-                x = x - h * self.alpha_x * x / tau
-            positions.append(y)
-            velocities.append(yd)
-        return torch.stack(positions, dim=1), torch.stack(velocities, dim=1)
+        inputs = torch.cat(
+            (torch.stack((y0, yd0, goal), dim=-1), (goal - y0).unsqueeze(-1) * weights), dim=-1
+        )  # (B, dof, 3 + n_basis)
+        return (inputs @ self.basis_pos.mT).mT, (inputs @ self.basis_vel.mT).mT

@@ -16,6 +16,11 @@ Integration: semi-implicit Euler with ``substeps`` sub-steps of ``dt / substeps`
 step; outputs are sampled at ``t_k = k * dt``, ``k = 1..n_steps``. With ``w = 0`` the exact
 solution from rest is ``y(t) = g + (y0 - g) (1 + a t) exp(-a t)``, ``a = alpha_z / (2 tau)``.
 
+The phase does not depend on ``y``, so the integrator is linear in the inputs
+``u = [y0, yd0, g, (g - y0) w_1, ..., (g - y0) w_n]`` of each joint: ``basis_pos`` and
+``basis_vel`` ``(n_steps, 3 + n_basis)`` are its exact responses (computed once by running the
+Euler recursion on unit inputs), and a trajectory is ``basis_pos @ u``, ``basis_vel @ u``.
+
 Weight layout: ``w[j * n_basis + i]`` weights basis ``i`` of joint ``j`` (joint-major).
 """
 
@@ -51,6 +56,8 @@ class DMP:
     substeps: int = 10
     centres: np.ndarray = field(init=False, repr=False, compare=False)
     widths: np.ndarray = field(init=False, repr=False, compare=False)
+    basis_pos: np.ndarray = field(init=False, repr=False, compare=False)
+    basis_vel: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         for name in ("dof", "n_steps", "n_basis", "substeps"):
@@ -65,7 +72,15 @@ class DMP:
             raise ValueError(f"DMP: duration must be None or finite and > 0, got {self.duration}")
         centres = np.exp(-self.alpha_x * np.linspace(0.0, 1.0, self.n_basis))
         widths = self.n_basis**1.5 / centres / self.alpha_x
-        for name, value in (("centres", centres), ("widths", widths)):
+        object.__setattr__(self, "centres", centres)
+        object.__setattr__(self, "widths", widths)
+        basis_pos, basis_vel = self._responses()
+        for name, value in (
+            ("centres", centres),
+            ("widths", widths),
+            ("basis_pos", basis_pos),
+            ("basis_vel", basis_vel),
+        ):
             value.setflags(write=False)
             object.__setattr__(self, name, value)
 
@@ -102,20 +117,29 @@ class DMP:
                 f"n_basis {self.n_basis}), got {weights.shape}"
             )
         w = weights.reshape(self.dof, self.n_basis)
+        inputs = np.concatenate(
+            [y0[:, None], yd0[:, None], goal[:, None], (goal - y0)[:, None] * w], axis=1
+        )
+        return self.basis_pos @ inputs.T, self.basis_vel @ inputs.T
+
+    def _responses(self) -> tuple[np.ndarray, np.ndarray]:
+        """Responses of the Euler recursion to the inputs ``u`` (module docstring)."""
+        n = 3 + self.n_basis
         tau, h = self.tau, self.dt / self.substeps
-        x, y, yd = 1.0, y0.copy(), yd0.copy()
-        positions = np.empty((self.n_steps, self.dof))
-        velocities = np.empty((self.n_steps, self.dof))
+        y, yd = np.eye(n)[0], np.eye(n)[1]
+        goal = np.eye(n)[2]
+        x = 1.0
+        basis_pos, basis_vel = np.empty((self.n_steps, n)), np.empty((self.n_steps, n))
         for k in range(self.n_steps):
             for _ in range(self.substeps):
                 psi = np.exp(-self.widths * (x - self.centres) ** 2)
-                forcing = x * (goal - y0) * (w @ psi) / psi.sum()
+                forcing = np.concatenate([np.zeros(3), x * psi / psi.sum()])
                 ydd = (self.alpha_z * (self.beta_z * (goal - y) - tau * yd) + forcing) / tau**2
                 yd = yd + h * ydd
                 y = y + h * yd
                 x = x - h * self.alpha_x * x / tau
-            positions[k], velocities[k] = y, yd
-        return positions, velocities
+            basis_pos[k], basis_vel[k] = y, yd
+        return basis_pos, basis_vel
 
     def _vector(self, name: str, value: np.ndarray) -> np.ndarray:
         array = np.asarray(value, dtype=np.float64)
