@@ -8,17 +8,21 @@ name        method
 ``ppo``     SB3 PPO on the step id
 ``sac``     SB3 SAC on the step id
 ``et``      the Episode Transformer (``et_agent.train``)
+``cmore``   C-MORE, contextual model-based relative entropy search, on the episodic id
+``trpl``    step-based PPO-style policy gradient with trust-region projection layers
+``ndp``     Neural Dynamic Policies (DMP-output policy, PPO) on the step id
 =========== ================================================================================
 """
 
 from __future__ import annotations
 
-from benchmarks.methods import bb_trpl, et, sb3
+from benchmarks.methods import bb_trpl, cmore, et, ndp, sb3, trpl
 from benchmarks.spec import Method
 
 METHODS: dict[str, Method] = {
     method.name: method
     for method in (bb_trpl.METHOD, sb3.BB_PPO, sb3.PPO_METHOD, sb3.SAC_METHOD, et.METHOD)
+    + (cmore.METHOD, trpl.METHOD, ndp.METHOD)
 }
 
 

@@ -1,0 +1,97 @@
+"""``ndp``: Neural Dynamic Policies (Bahl et al., 2020; ``benchmarks.baselines.ndp``) trained
+with PPO on the task's step training id, evaluated on its step id.
+
+The DMP tracks with the PD gains of the task's episodic env (the controller every episodic
+method uses). Overrides: :class:`OnPolicyConfig` fields except ``update`` / ``seed``, and
+:class:`NDPConfig` fields. Evaluation runs the suite's fixed contexts on the step id one
+episode after another (the policy replans from the env's joint state, which the lockstep
+``Evaluator.step_based`` does not hand to a policy) and summarises them like it. Checkpoint
+and resume: as ``trpl`` (bit-identical).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import gymnasium
+import numpy as np
+
+from benchmarks.baselines import ndp
+from benchmarks.baselines.onpolicy import OnPolicy, OnPolicyConfig
+from benchmarks.evaluation import Evaluator, _means
+from benchmarks.methods.trpl import TUNABLE, on_policy_config, run_on_policy
+from benchmarks.spec import Method, RunSpec, checked_overrides
+from benchmarks.tasks import Task, get_task
+
+_DMP_FIELDS = tuple(f.name for f in dataclasses.fields(ndp.NDPConfig))
+
+
+def config(spec: RunSpec) -> tuple[ndp.NDPConfig, OnPolicyConfig]:
+    """The run's DMP and PPO settings: defaults, the spec's overrides and its seed."""
+    overrides = checked_overrides("ndp", dict(spec.overrides), TUNABLE + _DMP_FIELDS)
+    dmp = ndp.NDPConfig(**{k: v for k, v in overrides.items() if k in _DMP_FIELDS})
+    ppo = {k: v for k, v in overrides.items() if k not in _DMP_FIELDS}
+    return dmp, on_policy_config("ndp", spec, ndp.ndp_defaults(), ppo)
+
+
+def resolve(spec: RunSpec) -> dict[str, Any]:
+    task = get_task(spec.task)
+    dmp, ppo = config(spec)
+    return {
+        "train_env_id": task.step_train_id,
+        "eval_env_id": task.step_id,
+        **dataclasses.asdict(dmp),
+        **dataclasses.asdict(ppo),
+    }
+
+
+def _build(spec: RunSpec):
+    def build(task: Task, env: gymnasium.Env) -> OnPolicy:
+        episodic = gymnasium.make(task.episodic_id)
+        controller = episodic.unwrapped.controller
+        episodic.close()
+        obs_dim = int(np.prod(env.observation_space.shape))
+        dof = len(controller.kp)
+        if env.action_space.shape != (dof,):
+            raise ValueError(
+                f"ndp: {task.step_train_id} has actions {env.action_space.shape}, but the "
+                f"DMP drives {dof} joints; ndp needs one action per controlled joint"
+            )
+        dmp, ppo = config(spec)
+        return ndp.build(obs_dim, dof, env.unwrapped.dt, controller.kp, controller.kd, dmp, ppo)
+
+    return build
+
+
+def evaluate(learner: OnPolicy, evaluator: Evaluator) -> dict[str, float]:
+    """One deterministic step-id episode per evaluation context (the Evaluator's contexts)."""
+    env = gymnasium.make(evaluator.task.step_id)
+    returns, infos = np.zeros(len(evaluator.contexts)), []
+    try:
+        for i, context in enumerate(evaluator.contexts):
+            observation, info = env.reset(options={"context": context})
+            learner.inputs.reset(env)
+            done = False
+            while not done:
+                action = learner.act(env, observation)
+                observation, reward, terminated, truncated, info = env.step(action)
+                returns[i] += reward
+                done = terminated or truncated
+            infos.append(info)
+    finally:
+        env.close()
+    return evaluator._columns(_means(returns, infos))
+
+
+def run(spec: RunSpec, run_dir: Path) -> None:
+    run_on_policy(spec, run_dir, _build(spec), evaluate)
+
+
+METHOD = Method(
+    name="ndp",
+    summary="Neural Dynamic Policies (Bahl et al. 2020), PPO on the step id",
+    resolve=resolve,
+    run=run,
+)
