@@ -1,4 +1,4 @@
-"""C-MORE: learns a toy contextual task, keeps its KL bound, resumes exactly, runs in the harness."""
+"""C-MORE: learns a toy contextual task, resumes exactly, runs in the harness."""
 
 from __future__ import annotations
 
