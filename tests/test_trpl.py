@@ -154,3 +154,26 @@ def test_hopper_jump_nonmarkov_trains_on_the_markovian_reward():
     resolved = get_method("trpl").resolve(spec)
     assert resolved["train_env_id"] == "ET/HopperJump-markov-v0"
     assert resolved["eval_env_id"] == "ET/HopperJump-nonmarkov-v0"
+
+
+@pytest.mark.slow
+def test_a_two_seed_sweep_of_the_baselines_produces_a_report(tmp_path, monkeypatch):
+    from benchmarks.__main__ import main
+
+    monkeypatch.setattr(provenance, "git_commit", lambda: "test-commit")
+    results, report = tmp_path / "results", tmp_path / "report"
+    sets = [
+        "bb-trpl.episodes_per_iteration=5",
+        "cmore.episodes_per_iteration=5",
+        "cmore.pool_size=10",
+        *(f"{m}.{k}" for m in ("trpl", "ndp") for k in ("steps_per_iteration=500", "epochs=1")),
+    ]
+    argv = ["run", "--methods", "bb-trpl", "cmore", "trpl", "ndp", "--tasks", "Reacher5d-dense"]
+    argv += ["--seeds", "0", "1", "--env-steps", "1000", "--eval-every", "500"]
+    argv += ["--eval-episodes", "2", "--workers", "2", "--results", str(results)]
+    argv += [item for s in sets for item in ("--set", s)]
+    assert main(argv) == 0
+    assert main(["report", str(results), "--out", str(report), "--reps", "50"]) == 0
+    text = (report / "report.md").read_text()
+    for method in ("bb-trpl", "cmore", "trpl", "ndp"):
+        assert f"| {method} | 2 |" in text, text
