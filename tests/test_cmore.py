@@ -11,6 +11,7 @@ from test_bb_trpl import TARGET, QuadraticEpisodes
 
 from benchmarks import provenance
 from benchmarks.baselines.cmore import CMORE, CMOREConfig
+from benchmarks.baselines.per_context import per_context, sector_table
 from benchmarks.executors import run_sweep
 from benchmarks.methods import get_method
 from benchmarks.spec import RunSpec
@@ -108,3 +109,19 @@ def test_the_harness_method_stops_and_resumes_bit_identically(tmp_path, monkeypa
 
     assert rows(tmp_path / "a") == rows(tmp_path / "b")
     assert [float(s) for s, _ in rows(tmp_path / "b")] == [0, 1000, 2000, 3000]
+
+    contexts, returns, distances = per_context(spec.run_dir(tmp_path / "b"), 4)
+    assert contexts.shape == (4, 2) and np.all(contexts[:, 1] >= 0)
+    assert np.all(distances > 0) and np.all(returns <= 0)
+
+
+def test_the_sector_table_groups_contexts_by_goal_angle():
+    contexts = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.01], [-1.0, 0.0]])
+    table = sector_table(
+        contexts, np.array([-1.0, -2.0, -3.0, -5.0]), np.array([0.1, 0.2, 0.3, 0.5]), 2
+    )
+    assert table.splitlines()[2:] == [
+        "| 0-90 | 1 | -1.0 | 0.100 | 0.100 |",
+        "| 90-180 | 3 | -3.3 | 0.333 | 0.500 |",
+        "| all | 4 | -2.8 | 0.275 | 0.500 |",
+    ]
