@@ -33,7 +33,8 @@ substeps              10        chosen here: Euler sub-steps, stable for ``alpha
                                 times ``dt / substeps`` = 0.25 at ``dt = 0.02``
 PPO: steps 2048, epochs 10, 32 minibatches, gamma 0.99, lambda 0.95, lr 3e-4, clip 0.2,
 max_grad_norm 0.5, hidden (64, 64) tanh: the MuJoCo PPO defaults of the implementation the
-paper builds on (Kostrikov's pytorch-a2c-ppo-acktr), as recalled; init_std 1.0 chosen here.
+paper builds on (Kostrikov's pytorch-a2c-ppo-acktr), as recalled, without its linear
+learning-rate decay; init_std 1.0 chosen here.
 ===================== ========= ==============================================================
 """
 
