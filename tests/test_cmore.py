@@ -45,6 +45,16 @@ def test_the_surrogate_recovers_an_exact_quadratic():
     np.testing.assert_allclose(model.B * scale, 2 * TARGET, atol=2e-2)
 
 
+def test_the_surrogate_is_made_concave():
+    agent = CMORE(2, 3, TOY)
+    rng = np.random.default_rng(0)
+    c, w = rng.uniform(-1, 1, (200, 2)), rng.normal(size=(200, 3))
+    returns = w[:, 0] ** 2 - w[:, 1] ** 2  # convex along w_0, flat along w_2
+    model = agent.fit_surrogate(np.concatenate([c, w, returns[:, None]], axis=1))
+    eigenvalues = np.linalg.eigvalsh(model.A)
+    assert eigenvalues.max() < 0 and eigenvalues.max() >= 0.01 * eigenvalues.min() * 1.01
+
+
 def test_a_restored_agent_continues_exactly():
     env = QuadraticEpisodes()
     straight = CMORE(2, 3, TOY)
@@ -69,6 +79,7 @@ def test_a_restored_agent_continues_exactly():
         ("pool_size", 10, "pool_size \\(10\\) must be >= episodes_per_iteration"),
         ("kl_bound", 0.0, "kl_bound must be finite and > 0"),
         ("entropy_gamma", 1.5, "entropy_gamma must be in"),
+        ("concavity", 0.0, "concavity must be in"),
     ],
 )
 def test_bad_config_values_are_named(field, value, message):

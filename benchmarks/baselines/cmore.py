@@ -13,7 +13,8 @@ and one iteration of :class:`CMORE` is:
 2. fit the quadratic surrogate ``R^(c, w) = w^T A w + w^T B c + w^T a + (terms in c only)``
    by ridge regression (``ridge``) on the pool, returns standardised by the pool's mean and
    standard deviation, weights whitened by the current ``pi`` (``z = Q^{-1/2}(w - K c - k)``,
-   which leaves the model class unchanged and makes the ridge penalty scale-free);
+   which leaves the model class unchanged and makes the ridge penalty scale-free), and made
+   concave (``concavity``);
 3. the closed-form solution of ``max E_c E_pi[R^]`` subject to ``E_c KL(pi || pi_old) <= eps``
    and ``H(pi) >= beta``: ``pi(w|c) ∝ pi_old(w|c)^(eta/(eta+omega)) exp(R^(c,w)/(eta+omega))``,
    i.e. with ``F = (eta Q^{-1} - 2A)^{-1}``:
@@ -42,6 +43,12 @@ pool_size             500       chosen here: >= the 406 features of the full qua
                                 for 25 weights and 2 context dims, so the fit is determined
 ridge                 1e-3      chosen here (the paper reduces the dimension instead; this
                                 implementation fits the full quadratic with a ridge penalty)
+concavity             0.01      chosen here: the fitted quadratic term is made concave by
+                                clipping its eigenvalues (whitened coordinates) to at most
+                                -0.01 x the largest magnitude. Without it the covariance grew
+                                along directions of positive or flat curvature (largest
+                                eigenvalue 1431 after 10^6 env steps on Reacher5d-sparse) and
+                                the return fell back to that of the zero-weight policy
 init_std              1.0       the value bb-trpl starts from (same MP weight units)
 ===================== ========= ===============================================================
 
@@ -75,6 +82,7 @@ class CMOREConfig:
     episodes_per_iteration: int = 50
     pool_size: int = 500
     ridge: float = 1e-3
+    concavity: float = 0.01
     init_std: float = 1.0
     seed: int = 0
 
@@ -92,6 +100,8 @@ class CMOREConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"CMOREConfig: {name} must be finite and > 0, got {value!r}")
+        if not 0.0 < self.concavity <= 1.0:
+            raise ValueError(f"CMOREConfig: concavity must be in (0, 1], got {self.concavity!r}")
         if not 0.0 <= self.entropy_gamma <= 1.0:
             raise ValueError(
                 f"CMOREConfig: entropy_gamma must be in [0, 1], got {self.entropy_gamma!r}"
@@ -194,6 +204,11 @@ class CMORE:
         A_z = np.zeros((d, d))
         A_z[upper] = quad
         A_z = 0.5 * (A_z + A_z.T)  # z^T A_z z with the off-diagonal coefficient split in two
+        # Concave model: eigenvalues clipped to <= -concavity * the largest magnitude, else the
+        # update grows the covariance along every direction of positive or flat curvature.
+        eigenvalues, vectors = np.linalg.eigh(A_z)
+        cap = -self.config.concavity * max(float(np.abs(eigenvalues).max()), 1e-12)
+        A_z = (vectors * np.minimum(eigenvalues, cap)) @ vectors.T
         # Back to w: z = M (w - m(c)), M = L^{-1}, m(c) = K c + k.
         M = np.linalg.inv(chol)
         A = M.T @ A_z @ M
