@@ -13,6 +13,10 @@
 - ``error.txt``: the traceback of the last failed attempt (removed when the run finishes).
 - ``done``: written atomically when the run has finished (JSON: time, env steps, wall
   seconds); a run with a ``done`` marker is never run again.
+- ``.lock``: an OS file lock (``flock``) held by the process running an attempt, with its
+  pid; the kernel releases it when that process dies, however it dies. A second attempt on
+  the same run while one is under way fails with "run <dir> is in use by pid N" and touches
+  nothing (on platforms without ``fcntl`` runs are not locked).
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ from __future__ import annotations
 import contextlib
 import datetime
 import json
+import os
 import time
 import traceback
 from dataclasses import dataclass
@@ -30,14 +35,44 @@ import torch
 from benchmarks import provenance
 from benchmarks.methods import get_method
 from benchmarks.recorder import PROGRESS, ProgressLog, RunInterrupted, progress_columns
-from benchmarks.recorder import set_time_limit as _set_time_limit
-from benchmarks.spec import RunSpec
+from benchmarks.spec import Run, RunSpec
 from benchmarks.tasks import get_task
 from et_agent.checkpoint import write_text_atomic
 
 DONE, CONFIG, VERSIONS, ERROR, LOG = "done", "config.json", "versions.json", "error.txt", "log.txt"
+LOCK = ".lock"
 #: outcome statuses: finished now, finished before, raised, stopped at a checkpoint
 STATUSES = ("done", "skipped", "failed", "interrupted")
+
+
+class RunInUse(RuntimeError):
+    """Another process holds the run directory's lock."""
+
+
+@contextlib.contextmanager
+def locked(run_dir: Path):
+    """Hold ``run_dir``'s lock (module docstring) for the ``with`` block.
+
+    Raises:
+        RunInUse: another live process holds it.
+    """
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: no OS file locks to rely on
+        yield
+        return
+    fd = os.open(run_dir / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+            raise RunInUse(f"run {run_dir} is in use by pid {holder}") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
 
 
 @dataclass(frozen=True)
@@ -51,18 +86,30 @@ class RunOutcome:
     seconds: float = 0.0
 
 
-def resolved_config(spec: RunSpec) -> dict:
-    """What ``config.json`` holds for ``spec`` (JSON-normalised)."""
-    task = get_task(spec.task)
+def resolve_run(spec: RunSpec, root: Path, time_limit: float | None = None) -> Run:
+    """``spec`` resolved once: its task, method, run directory under ``root`` and the
+    attempt's ``time_limit`` (``ValueError`` for an unknown name or a bad limit)."""
+    return Run(
+        spec=spec,
+        task=get_task(spec.task),
+        method=get_method(spec.method),
+        directory=spec.run_dir(root),
+        time_limit=time_limit,
+    )
+
+
+def resolved_config(run: Run) -> dict:
+    """What ``config.json`` holds for ``run`` (JSON-normalised)."""
+    task = run.task
     config = {
-        "spec": spec.to_json(),
+        "spec": run.spec.to_json(),
         "task": {
             "episodic_id": task.episodic_id,
             "step_id": task.step_id,
             "step_train_id": task.step_train_id,
             "episode_length": task.episode_length,
         },
-        "method": get_method(spec.method).resolve(spec),
+        "method": run.method.resolve(run.spec),
     }
     return json.loads(json.dumps(config))
 
@@ -84,11 +131,23 @@ def execute(
         threads: ``torch.set_num_threads`` for the run (None: torch's default, all cores).
         time_limit: stop at the first checkpoint after this many seconds (None: never).
     """
-    run_dir = spec.run_dir(root)
-    if (run_dir / DONE).exists():
+    run = resolve_run(spec, root, time_limit)
+    if (run.directory / DONE).exists():
         return RunOutcome(spec, "skipped")
-    run_dir.mkdir(parents=True, exist_ok=True)
+    run.directory.mkdir(parents=True, exist_ok=True)
     start = time.monotonic()
+    try:
+        with locked(run.directory):
+            return _attempt(run, start, commit, threads)
+    except RunInUse as error:
+        return RunOutcome(spec, "failed", str(error), time.monotonic() - start)
+
+
+def _attempt(run: Run, start: float, commit: str, threads: int | None) -> RunOutcome:
+    """One attempt of :func:`execute`, under the run's lock."""
+    spec, run_dir = run.spec, run.directory
+    if (run_dir / DONE).exists():  # finished by the previous holder of the lock
+        return RunOutcome(spec, "skipped")
     try:
         with (
             (run_dir / LOG).open("a") as log,
@@ -98,11 +157,10 @@ def execute(
             print(f"--- attempt started {_now()}", flush=True)
             if threads is not None:
                 torch.set_num_threads(threads)
-            _set_time_limit(time_limit)
-            _write_config(run_dir, resolved_config(spec))
+            _write_config(run_dir, resolved_config(run))
             _record_attempt(run_dir, commit)
-            get_method(spec.method).run(spec, run_dir)
-            final = _final_row(spec, run_dir)
+            run.method.run(run)
+            final = _final_row(run)
     except (RunInterrupted, KeyboardInterrupt) as error:
         message = str(error) or type(error).__name__
         return RunOutcome(spec, "interrupted", message, time.monotonic() - start)
@@ -149,8 +207,10 @@ def _record_attempt(run_dir: Path, commit: str) -> None:
     write_text_atomic(path, json.dumps(record, indent=2) + "\n")
 
 
-def _final_row(spec: RunSpec, run_dir: Path) -> dict[str, float]:
-    rows = ProgressLog(run_dir / PROGRESS, progress_columns(get_task(spec.task))).rows
+def _final_row(run: Run) -> dict[str, float]:
+    rows = ProgressLog(run.directory / PROGRESS, progress_columns(run.task)).rows
     if not rows:
-        raise RuntimeError(f"{spec.name}: method {spec.method!r} finished without an evaluation")
+        raise RuntimeError(
+            f"{run.spec.name}: method {run.spec.method!r} finished without an evaluation"
+        )
     return rows[-1]

@@ -9,15 +9,18 @@ have the defaults documented below.
 from __future__ import annotations
 
 import dataclasses
+import math
 import typing
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 from et_agent.policy import PolicyConfig
 from et_agent.trust_region import TrustRegionConfig
 from et_agent.world_model import WorldModelConfig
 
-POLICY_UPDATES = ("backprop", "reinforce")
+#: The policy-update rule: the paper's, or one of its ablations 1 and 3 (module imagination).
+Update = Literal["trust-region-backprop", "entropy-backprop", "trust-region-reinforce"]
+UPDATES: tuple[str, ...] = typing.get_args(Update)
 
 #: Default desired-trajectory steps per token; k = 1 is the paper. Chosen from the
 #: benchmarks/perf_agent.py measurement quoted in the README ("Time patching").
@@ -41,12 +44,14 @@ class TrainConfig:
         model_lr, policy_lr: Adam learning rates.
         ema_decay: ``alpha`` of the old policy, ``theta_old <- alpha theta_old + (1-alpha) theta``.
         trust_region: projection, bounds and loss weight ``beta``.
-        use_trust_region: ``False`` is the paper's ablation 1: no projection, an entropy bonus
-            of weight ``entropy_bonus`` instead.
-        entropy_bonus: weight of the policy entropy in the loss when ``use_trust_region`` is off.
-        policy_update: ``"backprop"`` (the paper: reparameterised gradients through the model)
-            or ``"reinforce"`` (ablation 3: BB-TRPL-style likelihood-ratio gradients of the
-            model's predicted returns).
+        update: the policy-update rule (:mod:`et_agent.imagination`):
+            ``"trust-region-backprop"`` (the paper: reparameterised gradients through the
+            model, trust-region projection), ``"entropy-backprop"`` (ablation 1: no
+            projection, an entropy bonus of weight ``entropy_bonus`` instead) or
+            ``"trust-region-reinforce"`` (ablation 3: BB-TRPL-style likelihood-ratio gradients
+            of the model's predicted returns).
+        entropy_bonus: weight of the policy entropy in the loss of ``"entropy-backprop"``
+            (unused by the other rules).
         policy: the contextual Gaussian policy.
         model: the world model; ``model.predict_states=False`` is ablation 2.
         eval_every: evaluate every this many iterations (and before the first, and at the end).
@@ -68,9 +73,8 @@ class TrainConfig:
     policy_lr: float = 1e-4
     ema_decay: float = 0.995
     trust_region: TrustRegionConfig = field(default_factory=TrustRegionConfig)
-    use_trust_region: bool = True
+    update: Update = "trust-region-backprop"
     entropy_bonus: float = 1e-3
-    policy_update: str = "backprop"
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     model: WorldModelConfig = field(
         default_factory=lambda: WorldModelConfig(time_patch=DEFAULT_TIME_PATCH)
@@ -94,23 +98,52 @@ class TrainConfig:
             "threads",
         )
         for name in positive:
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise ValueError(f"TrainConfig.{name} must be a positive int, got {value!r}")
-        if not isinstance(self.n_pretrain, int) or self.n_pretrain < 0:
-            raise ValueError(f"TrainConfig.n_pretrain must be an int >= 0, got {self.n_pretrain!r}")
+            _check_int(name, getattr(self, name), 1)
+        for name in ("seed", "n_pretrain"):
+            _check_int(name, getattr(self, name), 0)
         for name in ("model_lr", "policy_lr"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"TrainConfig.{name} must be > 0, got {getattr(self, name)!r}")
-        if not 0.0 <= self.ema_decay <= 1.0:
-            raise ValueError(f"TrainConfig.ema_decay must be in [0, 1], got {self.ema_decay!r}")
-        if self.policy_update not in POLICY_UPDATES:
-            raise ValueError(
-                f"TrainConfig.policy_update must be one of {POLICY_UPDATES}, "
-                f"got {self.policy_update!r}"
+            value = getattr(self, name)
+            if not (_is_real(value) and math.isfinite(value) and value > 0):
+                raise ConfigError(f"TrainConfig.{name} must be finite and > 0, got {value!r}")
+        if not (_is_real(self.ema_decay) and 0.0 <= self.ema_decay <= 1.0):
+            raise ConfigError(f"TrainConfig.ema_decay must be in [0, 1], got {self.ema_decay!r}")
+        if not (
+            _is_real(self.entropy_bonus)
+            and math.isfinite(self.entropy_bonus)
+            and self.entropy_bonus >= 0
+        ):
+            raise ConfigError(
+                f"TrainConfig.entropy_bonus must be finite and >= 0, got {self.entropy_bonus!r}"
             )
-        if self.policy_update == "reinforce" and not self.use_trust_region:
-            raise ValueError("TrainConfig: policy_update='reinforce' needs use_trust_region=True")
+        if not isinstance(self.task, str) or not self.task:
+            raise ConfigError(f"TrainConfig.task must be an env id, got {self.task!r}")
+        if not isinstance(self.tensorboard, bool):
+            raise ConfigError(f"TrainConfig.tensorboard must be a bool, got {self.tensorboard!r}")
+        for name, kind in (
+            ("trust_region", TrustRegionConfig),
+            ("policy", PolicyConfig),
+            ("model", WorldModelConfig),
+        ):
+            if not isinstance(getattr(self, name), kind):
+                raise ConfigError(
+                    f"TrainConfig.{name} must be a {kind.__name__}, got {getattr(self, name)!r}"
+                )
+        if self.update not in UPDATES:
+            raise ConfigError(f"TrainConfig.update must be one of {UPDATES}, got {self.update!r}")
+
+
+class ConfigError(ValueError):
+    """A configuration value outside its domain (the message names the field and the domain)."""
+
+
+def _is_real(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _check_int(name: str, value: object, low: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        what = "a positive int" if low == 1 else f"an int >= {low}"
+        raise ConfigError(f"TrainConfig.{name} must be {what}, got {value!r}")
 
 
 # Table 1 of the paper, per task; everything not listed is shared (TrainConfig defaults).
@@ -154,6 +187,22 @@ def preset(task: str, **overrides) -> TrainConfig:
 def config_to_dict(config) -> dict[str, Any]:
     """A (nested) config dataclass as plain JSON-able data."""
     return dataclasses.asdict(config)
+
+
+def with_overrides(config, overrides: dict[str, Any]):
+    """``config`` with ``overrides`` (``{field: value}``; for a nested config a dict of the
+    nested fields to change, e.g. ``{"model": {"d_model": 32}}``; lists become tuples).
+
+    Raises:
+        ValueError: an unknown field, or a value its config refuses.
+    """
+    data = config_to_dict(config)
+    for name, value in overrides.items():
+        if isinstance(value, dict) and isinstance(data.get(name), dict):
+            data[name] = {**data[name], **value}
+        else:
+            data[name] = value
+    return config_from_dict(data, type(config))
 
 
 def config_from_dict(data: dict[str, Any], cls: type = TrainConfig):

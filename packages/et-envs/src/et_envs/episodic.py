@@ -1,9 +1,10 @@
-"""The episodic (black-box) env: one action = one ProMP weight vector = one whole episode.
+"""The episodic (black-box) env: one action = one MP weight vector = one whole episode.
 
 ``EpisodicEnv`` wraps a step-based :class:`~et_envs.base.TaskEnv`. Its observation is the task
-context, its action the flat MP weight vector (layout: :mod:`et_envs.movement.promp`), and one
-``step`` turns the weights into a desired trajectory, tracks it with a PD controller on the
-step env's physics in a tight loop, and returns the episode return with ``terminated=True``.
+context, its action the flat weight vector of its movement primitive (``mp="promp"``, the
+default, layout: :mod:`et_envs.movement.promp`; ``mp="prodmp"``: :mod:`et_envs.movement.prodmp`),
+and one ``step`` turns the weights into a desired trajectory, tracks it with a PD controller on
+the step env's physics in a tight loop, and returns the episode return with ``terminated=True``.
 The loop runs the step env's own control, physics, recording and reward code, so an episode
 equals stepping the step env with the same PD actions.
 
@@ -13,14 +14,20 @@ equals stepping the step env with the same PD actions.
 - ``states``: ``(T, d_e)``, recorded states ``e_1..e_T`` (the task module documents the layout);
 - ``actions``: ``(T, dof)``, the PD actions sent to the step env;
 - ``step_rewards``: ``(T,)``; their sum is the returned reward;
-- ``initial_state``: ``(d_e,)``, ``e_0``; ``initial_position``: ``(dof,)``, ``q0`` of the
-  controlled joints (the trajectory's start); ``context``: the episode's context;
-- ``n_steps``: steps executed (``T`` unless the simulation went unstable);
-- ``unstable``: the simulation diverged at step ``n_steps``; its reward is the task's
-  ``unstable_penalty`` and the rows of ``states`` after it repeat the last valid state, the
-  rows of ``actions`` / ``step_rewards`` after it are 0;
+- ``initial_state``: ``(d_e,)``, ``e_0``; ``initial_position``, ``initial_velocity``:
+  ``(dof,)``, ``q0`` and ``qd0`` of the controlled joints (the trajectory's start; a ProMP
+  ignores ``qd0``); ``context``: the episode's context;
+- ``n_steps``: steps executed (``T`` unless the episode went unstable);
+- ``unstable``: the episode ended at step ``n_steps`` because the simulation diverged there
+  (see :class:`~et_envs.base.TaskEnv`) or because the desired trajectory or its PD control is
+  not finite there (weights so large that ``Φ·W`` overflows); that step's reward is the task's
+  ``unstable_penalty``, the rows of ``states`` from it on repeat the last valid state, the rows
+  of ``actions`` / ``step_rewards`` after it are 0, and non-finite rows of
+  ``desired_trajectory`` are 0;
 - ``is_success`` where the task defines success, and every reward component / task metric of
-  the final step (e.g. ``distance``, ``max_height``) as a float.
+  the final step (e.g. ``distance``, ``max_height``) as a float (not for unstable episodes).
+
+The return, the observation and every array in ``info`` are always finite.
 """
 
 from __future__ import annotations
@@ -32,9 +39,10 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.envs.registration import load_env_creator
 
-from et_envs.base import TaskEnv
-from et_envs.movement import PDController, ProMP
-from et_envs.validation import checked_vector
+from et_envs.base import TaskEnv, mujoco_warnings_logged
+from et_envs.movement import PDController, ProMP, make_primitive
+from et_envs.movement.primitive import split_primitive_options
+from et_envs.validation import checked_gains, checked_vector
 
 RENDER_MODES = ("rgb_array", "rgb_array_list")
 
@@ -44,15 +52,19 @@ class EpisodicEnv(gymnasium.Env[np.ndarray, np.ndarray]):
 
     Args:
         task: the step env, as a :class:`TaskEnv` subclass or its ``"module:Class"`` path.
-        n_basis: learned basis functions per joint (weights: ``dof * n_basis``).
-        bandwidth_factor, n_zero, weight_scale, duration: ProMP options (see :class:`ProMP`).
-        kp, kd: PD gains in action units per rad (per rad/s), scalar or one per joint.
+        mp: the movement primitive, a name of :data:`et_envs.movement.MOVEMENT_PRIMITIVES`:
+            ``"promp"`` (:class:`~et_envs.movement.ProMP`) or ``"prodmp"``
+            (:class:`~et_envs.movement.ProDMP`).
+        kp, kd: PD gains in action units per rad (per rad/s), scalar or one per joint; finite
+            and ``>= 0``.
         weight_bound: the action space is ``Box(-weight_bound, weight_bound)`` (rad). It is
             the range samplers such as SB3 draw and clip in; weights outside it are executed
             as given (only NaN/inf and wrong shapes are rejected).
         render_mode: ``"rgb_array"`` (the final frame) or ``"rgb_array_list"`` (one frame
             every ``render_every`` steps of the episode).
-        **task_kwargs: constructor arguments of the step env (e.g. ``reward="sparse"``).
+        **kwargs: the movement primitive's options (its constructor fields other than
+            ``dof``, ``T``, ``dt``, e.g. ``n_basis``, ``bandwidth_factor``, ``weight_scale``)
+            and the constructor arguments of the step env (e.g. ``reward="sparse"``).
     """
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 50}
@@ -61,11 +73,7 @@ class EpisodicEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         self,
         task: type[TaskEnv] | str,
         *,
-        n_basis: int = 5,
-        bandwidth_factor: float = 3.0,
-        n_zero: int = 1,
-        weight_scale: float = 1.0,
-        duration: float | None = None,
+        mp: str = "promp",
         kp: float | tuple[float, ...] = 1.0,
         kd: float | tuple[float, ...] = 0.1,
         weight_bound: float = np.pi,
@@ -73,8 +81,9 @@ class EpisodicEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         render_every: int = 1,
         width: int = 480,
         height: int = 480,
-        **task_kwargs: Any,
+        **kwargs: Any,
     ) -> None:
+        mp_options, task_kwargs = split_primitive_options(mp, kwargs)
         task_cls = load_env_creator(task) if isinstance(task, str) else task
         if not (isinstance(task_cls, type) and issubclass(task_cls, TaskEnv)):
             raise TypeError(f"EpisodicEnv: task must be a TaskEnv subclass, got {task_cls!r}")
@@ -90,19 +99,13 @@ class EpisodicEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         )
         env = self.task_env
         dof = len(range(env.model.nq)[env.controlled_qpos])
-        self.promp = ProMP(
-            dof=dof,
-            T=env.episode_length,
-            dt=env.dt,
-            n_basis=n_basis,
-            bandwidth_factor=bandwidth_factor,
-            n_zero=n_zero,
-            weight_scale=weight_scale,
-            duration=duration,
-        )
+        self.mp = make_primitive(mp, dof, env.episode_length, env.dt, **mp_options)
         low, high = env.action_space.low, env.action_space.high
         self.controller = PDController(
-            kp=np.broadcast_to(kp, (dof,)), kd=np.broadcast_to(kd, (dof,)), low=low, high=high
+            kp=checked_gains("EpisodicEnv", "kp", kp, dof),
+            kd=checked_gains("EpisodicEnv", "kd", kd, dof),
+            low=low,
+            high=high,
         )
         self.render_mode = render_mode
         self.render_every = render_every
@@ -113,7 +116,7 @@ class EpisodicEnv(gymnasium.Env[np.ndarray, np.ndarray]):
                 f"EpisodicEnv: weight_bound must be positive and finite, got {weight_bound!r}"
             )
         self.action_space = spaces.Box(
-            -weight_bound, weight_bound, shape=(self.promp.num_weights,), dtype=np.float64
+            -weight_bound, weight_bound, shape=(self.mp.num_weights,), dtype=np.float64
         )
         self._frames: list[np.ndarray] = []
         self._ready = False
@@ -122,6 +125,13 @@ class EpisodicEnv(gymnasium.Env[np.ndarray, np.ndarray]):
     def name(self) -> str:
         spec = getattr(self, "spec", None)
         return spec.id if spec is not None else f"Episodic({type(self.task_env).__name__})"
+
+    @property
+    def promp(self) -> ProMP:
+        """The ProMP of an ``mp="promp"`` env; other primitives are at :attr:`mp`."""
+        if not isinstance(self.mp, ProMP):
+            raise AttributeError(f"{self.name}: mp is a {type(self.mp).__name__}; use .mp")
+        return self.mp
 
     @property
     def context(self) -> np.ndarray:
@@ -147,6 +157,7 @@ class EpisodicEnv(gymnasium.Env[np.ndarray, np.ndarray]):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Draw (or set, with ``options={"context": c}``) the context of the next episode."""
         super().reset(seed=seed)
+        self.task_env.owner_name = self.name
         _, info = self.task_env.reset(seed=seed, options=options)
         self._frames = []
         self._ready = True
@@ -165,53 +176,87 @@ class EpisodicEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         env, pd = self.task_env, self.controller
         T, data = env.episode_length, env.data
         q0 = data.qpos[env.controlled_qpos].copy()
-        q_des, qd_des = self.promp.trajectory(weights, q0)
+        qd0 = data.qvel[env.controlled_qvel].copy()
+        with np.errstate(over="ignore", invalid="ignore"):  # overflow is caught below
+            q_des, qd_des = self.mp.trajectory(weights, q0, qd0)
+            feedforward = pd.feedforward(q_des, qd_des)
+        desired = np.concatenate([q_des, qd_des], axis=1)
+        # steps whose desired trajectory and PD feedforward are finite, i.e. can be executed
+        finite = np.isfinite(desired).all(axis=1) & np.isfinite(feedforward).all(axis=1)
+        n_finite = T if finite.all() else int(finite.argmin())
         states = np.empty((T + 1, env.state_dim))
         states[0] = env._states[0]
         actions = np.zeros((T, len(q0)))
-        feedforward = pd.feedforward(q_des, qd_des)
         pos, vel = env.controlled_qpos, env.controlled_qvel
         capture = self.render_mode == "rgb_array_list"
-        n_steps, unstable = T, False
-        for t in range(T):
-            pd.act(feedforward[t], data.qpos[pos], data.qvel[vel], out=actions[t])
-            if capture and t % self.render_every == 0:
-                self._frames.append(env.render())
-            if not env.advance(actions[t], states[t + 1]):
-                n_steps, unstable = t + 1, True
-                break
-        rewards = np.zeros(T)
-        info: dict[str, Any] = {}
+        n_steps, unstable = T, n_finite < T
+        with mujoco_warnings_logged():
+            for t in range(n_finite):
+                pd.act(feedforward[t], data.qpos[pos], data.qvel[vel], out=actions[t])
+                if capture and t % self.render_every == 0:
+                    self._frames.append(env.render())
+                if not env.advance(actions[t], states[t + 1]):
+                    n_steps, unstable = t + 1, True
+                    break
+            else:
+                if unstable:
+                    n_steps = n_finite + 1
         if unstable:
-            states[n_steps:] = states[n_steps - 1]
-            actions[n_steps:] = 0.0
-            if n_steps > 1:
-                rewards[: n_steps - 1] = env.reward_terms(
-                    states[:n_steps], actions[: n_steps - 1], 0
-                )["reward"]
-            rewards[n_steps - 1] = env.unstable_penalty
-            success = False if env.is_success(states) is not None else None
-        else:
-            terms = env.reward_terms(states, actions, 0)
-            rewards[:] = terms.pop("reward")
-            info.update({key: float(value[-1]) for key, value in terms.items()})
-            success = env.is_success(states)
+            desired[n_finite:] = 0.0
+        info, rewards = self._score(states, actions, n_steps, unstable)
         if self.render_mode is not None:
             self._frames.append(env.render())
-        if success is not None:
-            info["is_success"] = bool(success)
         info.update(
-            desired_trajectory=np.concatenate([q_des, qd_des], axis=1),
+            desired_trajectory=desired,
             states=states[1:],
             initial_state=states[0].copy(),
             initial_position=q0,
+            initial_velocity=qd0,
             actions=actions,
             step_rewards=rewards,
             context=self.context,
-            n_steps=n_steps,
-            unstable=unstable,
         )
         return info
+
+    def _score(
+        self, states: np.ndarray, actions: np.ndarray, n_steps: int, unstable: bool
+    ) -> tuple[dict[str, Any], np.ndarray]:
+        """Step rewards and the scalar ``info`` of an episode that ran ``n_steps`` steps.
+
+        ``states`` (T + 1, d_e) and ``actions`` (T, dof) are completed in place for an unstable
+        episode. A stable episode whose states or rewards are not finite (a safety net: MuJoCo
+        flags divergence before that) is scored as unstable at its first such step.
+        """
+        env = self.task_env
+        T = env.episode_length
+        rewards = np.zeros(T)
+        info: dict[str, Any] = {}
+        if not unstable:
+            terms = env.reward_terms(states, actions, 0)
+            rewards[:] = terms.pop("reward")
+            info.update({key: float(value[-1]) for key, value in terms.items()})
+            finite = np.isfinite(states[1:]).all(axis=1) & np.isfinite(rewards)
+            if finite.all() and all(map(np.isfinite, info.values())):
+                success = env.outcome(states, unstable=False)
+                if success is not None:
+                    info["is_success"] = bool(success)
+                info.update(n_steps=T, unstable=False)
+                return info, rewards
+            n_steps = int(finite.argmin()) + 1 if not finite.all() else T
+            rewards[:] = 0.0
+            info = {}
+        states[n_steps:] = states[n_steps - 1]
+        actions[n_steps:] = 0.0
+        if n_steps > 1:
+            rewards[: n_steps - 1] = env.reward_terms(states[:n_steps], actions[: n_steps - 1], 0)[
+                "reward"
+            ]
+        rewards[n_steps - 1] = env.unstable_penalty
+        success = env.outcome(states, unstable=True)
+        if success is not None:
+            info["is_success"] = bool(success)
+        info.update(n_steps=n_steps, unstable=True)
+        return info, rewards
 
     def render(self) -> np.ndarray | list[np.ndarray] | None:
         """The final frame (``rgb_array``) or the episode's frames (``rgb_array_list``)."""

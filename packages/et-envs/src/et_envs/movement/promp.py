@@ -61,6 +61,11 @@ class ProMP:
             raise ValueError(f"ProMP: n_zero must be a non-negative integer, got {self.n_zero!r}")
         if self.n_zero + self.n_basis < 2:
             raise ValueError("ProMP: need at least 2 centres (n_zero + n_basis >= 2)")
+        if self.n_zero > self.n_basis:
+            raise ValueError(
+                f"ProMP: n_zero ({self.n_zero}) must not exceed n_basis ({self.n_basis}): the "
+                "zero-start basis functions would cover most of the phase"
+            )
         for name in ("dt", "bandwidth_factor", "weight_scale"):
             value = getattr(self, name)
             if not np.isfinite(value) or value <= 0:
@@ -86,11 +91,6 @@ class ProMP:
         """Length of the flat weight vector, ``dof * n_basis``."""
         return self.dof * self.n_basis
 
-    @property
-    def times(self) -> np.ndarray:
-        """Sample times ``t_k = k * dt``, shape ``(T,)``, seconds."""
-        return np.arange(1, self.T + 1) * self.dt
-
     def weight_matrix(self, w: np.ndarray) -> np.ndarray:
         """Validate a flat weight vector and reshape it to ``W`` of shape ``(dof, n_basis)``."""
         w = np.asarray(w, dtype=np.float64)
@@ -103,12 +103,17 @@ class ProMP:
             raise ValueError("ProMP: weights contain NaN or inf")
         return w.reshape(self.dof, self.n_basis)
 
-    def trajectory(self, w: np.ndarray, q0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def trajectory(
+        self, w: np.ndarray, q0: np.ndarray, qd0: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Desired trajectory for flat weights ``w`` starting from ``q0``.
 
         Args:
             w: shape ``(dof * n_basis,)``, joint-major weights (radians or metres per joint).
             q0: shape ``(dof,)``, the controlled joints' positions at reset.
+            qd0: ignored; accepted so that every movement primitive has one signature
+                (:class:`et_envs.movement.primitive.MovementPrimitive`). A ProMP's start
+                velocity is that of its basis.
 
         Returns:
             ``(q_des, qd_des)``, each of shape ``(T, dof)``: positions and velocities (per second).

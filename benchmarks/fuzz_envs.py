@@ -1,0 +1,171 @@
+"""Fuzz the env suite with extreme inputs and count what comes back (a check, not a test).
+
+Episodic ids: ``--episodes`` episodes each with extreme MP weights (:func:`extreme_weights`:
+magnitudes ``10^U(lo, 308.25)`` up to the largest float, per-weight or shared signs). Step ids:
+``--steps`` steps each with actions far outside the action box (they are clipped) and random
+resets. Every return, observation and ``info`` array must be finite, an episode whose desired
+trajectory or PD feedforward is not finite must be flagged ``info["unstable"]``, nothing may
+raise, and nothing may be written into the working directory (MuJoCo's ``MUJOCO_LOG.TXT``); the
+run prints the counts and exits 1 if any of that failed.
+
+    python -m benchmarks.fuzz_envs [--episodes 2000] [--steps 20000] [--out FILE.md]
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+import tempfile
+import warnings
+from pathlib import Path
+
+import gymnasium
+import numpy as np
+
+import et_envs
+from benchmarks.provenance import command_line, header
+from et_agent.checkpoint import write_text_atomic
+
+HUGE = np.finfo(np.float64).max
+
+
+def extreme_weights(rng: np.random.Generator, size: tuple[int, ...], lo: float = 0.0) -> np.ndarray:
+    """Weights of magnitude ``10^U(lo, log10(float max))``; random signs per weight, or one
+    sign for all (half the draws: those overflow in ``Φ·W`` where the basis allows)."""
+    magnitude = np.minimum(10.0 ** rng.uniform(lo, np.log10(HUGE), size=size), HUGE)
+    return magnitude * rng.choice([-1.0, 1.0], size=size if rng.random() < 0.5 else 1)
+
+
+def all_finite(ret: float, obs: np.ndarray, info: dict) -> bool:
+    """Whether the return, the observation and every ``info`` value are finite."""
+    values = [ret, obs, *info.values()]
+    return all(np.isfinite(np.asarray(value, dtype=np.float64)).all() for value in values)
+
+
+def trajectory_finite(env, weights: np.ndarray, q0: np.ndarray) -> bool:
+    """Whether the episodic env's desired trajectory and PD feedforward for ``weights`` are."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        q_des, qd_des = env.promp.trajectory(weights, q0)
+        feedforward = env.controller.feedforward(q_des, qd_des)
+    return all(np.isfinite(x).all() for x in (q_des, qd_des, feedforward))
+
+
+def probe(env, action, label: str) -> tuple[bool, dict, bool]:
+    """Step ``env`` with ``action``: whether every output is finite, ``info``, whether the
+    episode ended. An exception counts as not finite (and ends the episode); it is printed."""
+    try:
+        obs, ret, terminated, truncated, info = env.step(action)
+    except Exception as error:  # noqa: BLE001 - a fuzzer counts every failure
+        print(f"{label} raised {error!r}", file=sys.stderr)
+        return False, {"unstable": False}, True
+    return all_finite(ret, obs, info), info, terminated or truncated
+
+
+def fuzz(env_id: str, n: int, seed: int) -> dict[str, int]:
+    """Counts over ``n`` extreme-weight episodes (episodic id) or extreme-action steps (step id).
+
+    Keys: ``episodes``, ``unstable``, ``bad``, and ``non-finite trajectory`` (episodic ids: the
+    desired trajectory or PD feedforward was not finite) or ``steps`` (step-based ids).
+    """
+    env = gymnasium.make(env_id).unwrapped
+    episodic = env_id in et_envs.EPISODIC_IDS
+    rng = np.random.default_rng(seed)
+    extra = "non-finite trajectory" if episodic else "steps"
+    counts = dict.fromkeys(["episodes", "unstable", extra, "bad"], 0)
+    env.reset(seed=seed)
+    for k in range(n):
+        lo = 200.0 if episodic and k % 2 == 0 else 0.0
+        action = extreme_weights(rng, env.action_space.shape, lo)
+        ok, info, ended = probe(env, action, f"{env_id}: {'episode' if episodic else 'step'} {k}")
+        if episodic:
+            q0 = info.get("initial_position")
+            finite_trajectory = q0 is None or trajectory_finite(env, action, q0)
+            counts[extra] += not finite_trajectory
+            ok = ok and (finite_trajectory or info["unstable"])
+        else:
+            counts[extra] += 1
+        counts["unstable"] += bool(info["unstable"])
+        counts["bad"] += not ok
+        if ended:
+            counts["episodes"] += 1
+            env.reset()
+    return counts
+
+
+class _Counter(logging.Handler):
+    """Counts the records it receives (MuJoCo's warnings), printing none."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.count = 0
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.count += 1
+
+
+def render(
+    rows: list[tuple[str, dict[str, int]]], leftovers: list[str], n_warnings: int, command: str
+) -> str:
+    """The markdown report: one table per kind of id, then the working-directory check."""
+    lines = [
+        header("Env fuzzing: extreme weights and actions", command),
+        "Episodic ids: MP weights of magnitude 10^U(0, 308.25) (odd episodes) or 10^U(200, "
+        "308.25) (even episodes), capped at the largest float, with per-weight or shared random "
+        "signs. Step ids: actions drawn the same way from 10^U(0, 308.25) (clipped to the "
+        "action box). `bad`: a non-finite return / observation / info value, a non-finite "
+        "desired trajectory not flagged `unstable`, or an exception; it must be 0.",
+        "",
+    ]
+    for episodic in (True, False):
+        chosen = [(i, counts) for i, counts in rows if (i in et_envs.EPISODIC_IDS) == episodic]
+        if not chosen:
+            continue
+        keys = list(chosen[0][1])
+        lines += [f"| id | {' | '.join(keys)} |", "|---|" + "---:|" * len(keys)]
+        lines += [f"| {i} | " + " | ".join(f"{c[k]:,}" for k in keys) + " |" for i, c in chosen]
+        lines.append("")
+    lines.append(f"Files written into the working directory: {leftovers or 'none'}.")
+    lines.append(f"MuJoCo warnings routed to the `et_envs.mujoco` logger: {n_warnings:,}.")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--episodes", type=int, default=2000, help="episodes per episodic id")
+    parser.add_argument("--steps", type=int, default=20000, help="steps per step-based id")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--ids", nargs="+", default=list(et_envs.ENV_IDS), choices=et_envs.ENV_IDS)
+    parser.add_argument("--out", type=Path, default=None, help="also write the report here")
+    args = parser.parse_args(argv)
+    warnings.filterwarnings("ignore", category=UserWarning)  # gymnasium's checker on NaN-free
+    out = args.out.resolve() if args.out else None
+    mujoco_logger, counter = logging.getLogger("et_envs.mujoco"), _Counter()
+    mujoco_logger.addHandler(counter)
+    mujoco_logger.propagate = False
+    rows = []
+    cwd = os.getcwd()
+    with tempfile.TemporaryDirectory() as scratch:
+        os.chdir(scratch)  # an empty working directory: MuJoCo would put its log here
+        try:
+            for env_id in args.ids:
+                n = args.episodes if env_id in et_envs.EPISODIC_IDS else args.steps
+                counts = fuzz(env_id, n, args.seed)
+                rows.append((env_id, counts))
+                print(f"{env_id}: {counts}", flush=True)
+            leftovers = sorted(os.listdir(scratch))
+        finally:
+            os.chdir(cwd)
+    report = render(rows, leftovers, counter.count, command_line("benchmarks.fuzz_envs"))
+    print(f"\n{report}")
+    if out is not None:
+        write_text_atomic(out, report)
+        print(f"written to {out}")
+    return int(bool(leftovers) or any(counts["bad"] for _, counts in rows))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
