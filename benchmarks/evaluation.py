@@ -113,6 +113,43 @@ class Evaluator:
                     final_infos[i] = info
         return self._columns(summarise(returns, final_infos))
 
+    def stateful(
+        self,
+        act: Callable[[gymnasium.Env, np.ndarray], np.ndarray],
+        reset: Callable[[gymnasium.Env], None],
+    ) -> dict[str, float]:
+        """Summary of one step-env episode per context, run one after another.
+
+        For step policies that keep state within an episode or read the env itself (``ndp``
+        replans from the env's joint state), which :meth:`step_based`'s lockstep batches
+        cannot serve. Same contexts, env id and summary as :meth:`step_based`.
+
+        Args:
+            act: ``(env, observation (obs_dim,)) -> action (action_dim,)``, deterministic.
+            reset: called with the env after each episode's reset, before its first ``act``.
+        """
+        if not self._step_envs:
+            self._step_envs.append(gymnasium.make(self.task.step_id))
+        env = self._step_envs[0]
+        shape = env.action_space.shape
+        returns, final_infos = np.zeros(len(self.contexts)), []
+        for i, context in enumerate(self.contexts):
+            observation, info = env.reset(options={"context": context})
+            reset(env)
+            done = False
+            while not done:
+                action = np.asarray(act(env, observation))
+                if action.shape != shape:
+                    raise ValueError(
+                        f"Evaluator({self.task.name}): the policy returned an action of shape "
+                        f"{action.shape}, expected {shape}"
+                    )
+                observation, reward, terminated, truncated, info = env.step(action)
+                returns[i] += reward
+                done = terminated or truncated
+            final_infos.append(info)
+        return self._columns(summarise(returns, final_infos))
+
     def _columns(self, means: dict[str, float]) -> dict[str, float]:
         summary = {
             "eval_return": means["return"],

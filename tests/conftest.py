@@ -4,4 +4,17 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+import pytest  # noqa: E402
+import torch  # noqa: E402
+
 import et_envs  # noqa: E402,F401 - registers the ids
+
+
+@pytest.fixture
+def one_thread():
+    """torch on one thread for the test (restored after): many small ops on shared cores
+    stall under OpenMP with more threads, and results are deterministic on one."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)

@@ -56,7 +56,7 @@ class Planted:
 # ------------------------------------------------------------------ planted pickles
 
 
-@pytest.mark.parametrize("method", ["bb-trpl", "et"])
+@pytest.mark.parametrize("method", ["bb-trpl", "et", "cmore", "trpl", "ndp"])
 def test_a_planted_pickle_in_a_harness_checkpoint_is_refused_and_runs_nothing(tmp_path, method):
     marker = tmp_path / "pwned"
     overrides = (("n_seed", 2), ("n_pretrain", 1)) if method == "et" else ()

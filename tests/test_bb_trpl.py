@@ -5,7 +5,6 @@ from __future__ import annotations
 import gymnasium
 import numpy as np
 import pytest
-import torch
 from gymnasium import spaces
 
 from et_agent.bb_trpl import BBTRPL, BBTRPLConfig
@@ -13,7 +12,10 @@ from et_agent.loop import Collector
 from et_agent.policy import NumpyPolicy, PolicyConfig
 from et_agent.trust_region import TrustRegionConfig
 
-pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
+pytestmark = [
+    pytest.mark.filterwarnings("ignore::UserWarning"),
+    pytest.mark.usefixtures("one_thread"),
+]
 
 TARGET = np.array([[1.0, -0.5], [0.3, 0.8], [-0.7, 0.2]])  # optimal weights: TARGET @ context
 
@@ -32,14 +34,6 @@ class QuadraticEpisodes(gymnasium.Env):
     def step(self, weights):
         episode_return = -float(np.sum((weights - TARGET @ self.context) ** 2))
         return self.context.copy(), episode_return, True, False, {}
-
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
 
 
 def mean_weights(agent: BBTRPL, contexts: np.ndarray) -> np.ndarray:

@@ -116,12 +116,18 @@ def test_step_and_episodic_evaluation_agree():
             return np.clip(-1.0 * q - 0.1 * obs[:, 12:17], -1.0, 1.0)
 
         step = evaluator.step_based(pd_hold_zero)
+        resets = []
+        one_by_one = evaluator.stateful(
+            lambda env, obs: pd_hold_zero(obs[None])[0], lambda env: resets.append(env)
+        )
     finally:
         evaluator.close()
     assert set(step) == {"eval_return", "eval_success", "eval_unstable", "eval_distance"}
     for key in ("eval_return", "eval_distance", "eval_unstable"):
         assert step[key] == pytest.approx(episodic[key], rel=1e-9, abs=1e-9)
+        assert one_by_one[key] == pytest.approx(step[key], rel=1e-12, abs=1e-12)
     assert np.isnan(step["eval_success"]) and np.isnan(episodic["eval_success"])
+    assert len(resets) == 3
 
 
 def test_evaluation_rejects_wrong_policy_shapes():
@@ -130,6 +136,8 @@ def test_evaluation_rejects_wrong_policy_shapes():
         evaluator.episodic(lambda c: np.zeros((len(c), 24)))
     with pytest.raises(ValueError, match="expected \\(2, 5\\)"):
         evaluator.step_based(lambda obs: np.zeros((len(obs), 4)))
+    with pytest.raises(ValueError, match="expected \\(5,\\)"):
+        evaluator.stateful(lambda env, obs: np.zeros(4), lambda env: None)
     evaluator.close()
 
 

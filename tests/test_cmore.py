@@ -15,6 +15,7 @@ from benchmarks.baselines.per_context import per_context, sector_table
 from benchmarks.executors import run_sweep
 from benchmarks.methods import get_method
 from benchmarks.spec import RunSpec
+from et_agent.loop import Collector
 
 TOY = CMOREConfig(episodes_per_iteration=20, pool_size=100, seed=3)
 
@@ -26,9 +27,9 @@ def mean_error(agent: CMORE) -> float:
 
 def test_learns_the_linear_quadratic_task_within_the_kl_bound():
     agent = CMORE(2, 3, TOY)
-    env = QuadraticEpisodes()
+    collector = Collector(QuadraticEpisodes())
     before = mean_error(agent)
-    stats = [agent.train_iteration(env) for _ in range(15)]
+    stats = [s for _ in range(15) for s in agent.train_iteration(collector)]
     assert mean_error(agent) < before / 100
     assert all(s["kl"] <= TOY.kl_bound * 1.01 for s in stats), [s["kl"] for s in stats]
     assert stats[-1]["entropy"] < stats[0]["entropy"]
@@ -56,17 +57,17 @@ def test_the_surrogate_is_made_concave():
 
 
 def test_a_restored_agent_continues_exactly():
-    env = QuadraticEpisodes()
+    collector = Collector(QuadraticEpisodes())
     straight = CMORE(2, 3, TOY)
     for _ in range(4):
-        straight.train_iteration(env)
+        straight.train_iteration(collector)
     first = CMORE(2, 3, TOY)
     for _ in range(2):
-        first.train_iteration(env)
+        first.train_iteration(collector)
     resumed = CMORE(2, 3, TOY)
     resumed.load_state_dict(first.state_dict())
     for _ in range(2):
-        resumed.train_iteration(env)
+        resumed.train_iteration(collector)
     contexts = np.random.default_rng(0).uniform(-1.0, 1.0, (5, 2))
     np.testing.assert_array_equal(resumed.act(contexts), straight.act(contexts))
     np.testing.assert_array_equal(resumed.Q, straight.Q)

@@ -53,12 +53,7 @@ class PointMass(gymnasium.Env):
         return self._obs(), -abs(self.data.qpos[0] - self.goal), False, self.t >= 40, {}
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def build(config: OnPolicyConfig = TOY) -> OnPolicy:

@@ -22,7 +22,6 @@ import dataclasses
 import math
 
 import pytest
-import torch
 
 from benchmarks.runner import resolve_run
 from benchmarks.spec import RunSpec
@@ -362,14 +361,6 @@ def as_table(rows: list[dict]) -> tuple:
 def same(a, b) -> bool:
     """Bitwise float equality, NaN equal to NaN."""
     return a == b or (a is not None and b is not None and math.isnan(a) and math.isnan(b))
-
-
-@pytest.fixture
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
 
 
 @pytest.mark.parametrize("case", sorted(SPECS))

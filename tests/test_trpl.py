@@ -8,7 +8,6 @@ import csv
 import gymnasium
 import numpy as np
 import pytest
-import torch
 from gymnasium import spaces
 
 from benchmarks import provenance
@@ -39,12 +38,7 @@ class PointToGoal(gymnasium.Env):
         return np.array([self.x, self.goal]), -abs(self.x - self.goal), False, self.t >= 20, {}
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def greedy_return(learner: OnPolicy) -> float:

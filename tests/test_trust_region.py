@@ -26,14 +26,7 @@ CASES = [(kind, diag) for kind in PROJECTIONS for diag in (True, False)]
 CASE_IDS = [f"{kind}-{'diag' if diag else 'full'}" for kind, diag in CASES]
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """Many tiny batched LAPACK calls: with 2 threads on busy shared cores OpenMP stalls make
-    gradcheck 50x slower; one thread keeps the file at a few seconds."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def random_scale(gen, batch, dim, diag, spread=0.3):

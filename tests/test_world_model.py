@@ -256,7 +256,7 @@ def test_forward_rejects_wrong_dtype_and_non_tensor():
     [
         ({"n_heads": 3}, "must divide d_model"),
         ({"time_patch": 0}, "time_patch must be a positive int"),
-        ({"activation": "tanh"}, r"activation must be one of \['gelu', 'relu'\]"),
+        ({"activation": "sigmoid"}, r"activation must be one of \['gelu', 'relu', 'tanh'\]"),
         ({"dropout": 1.0}, "dropout"),
         ({"max_grad_norm": 0.0}, "max_grad_norm"),
         ({"state_loss_weight": -1.0}, "state_loss_weight"),

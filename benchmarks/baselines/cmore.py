@@ -64,10 +64,11 @@ import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
-import gymnasium
 import numpy as np
 import scipy.optimize
 import torch
+
+from et_agent.loop import Collector, Stats
 
 _LOG_2PI = math.log(2.0 * math.pi)
 
@@ -141,35 +142,34 @@ class CMORE:
         """Entropy of ``pi(. | c)`` in nats (the same for every context)."""
         return float(0.5 * (np.linalg.slogdet(self.Q)[1] + self.weight_dim * (1.0 + _LOG_2PI)))
 
-    def collect(self, env: gymnasium.Env) -> np.ndarray:
+    def collect(self, collector: Collector) -> np.ndarray:
         """Run ``episodes_per_iteration`` episodes; rows ``(c, w, R)``, shape ``(N, c + d + 1)``."""
         seeds = np.random.SeedSequence((self.config.seed, self.iteration))
-        reset_seed = int(seeds.generate_state(1)[0])
         chol = np.linalg.cholesky(self.Q)
-        rows = []
-        for episode in range(self.config.episodes_per_iteration):
-            context, _ = env.reset(seed=reset_seed if episode == 0 else None)
-            c = np.asarray(context, dtype=np.float64).reshape(-1)
-            w = self.act(c[None])[0] + chol @ self.rng.standard_normal(self.weight_dim)
-            _, episode_return, terminated, truncated, _ = env.step(w)
-            if not (terminated or truncated):
-                raise RuntimeError(
-                    f"CMORE: env {env} did not end its episode after one step; C-MORE needs an "
-                    "episodic env (one action = one whole episode)"
-                )
-            rows.append(np.concatenate([c, w, [float(episode_return)]]))
-        return np.stack(rows)
 
-    def train_iteration(self, env: gymnasium.Env) -> dict[str, float]:
-        """Collect one batch, refit the surrogate, update ``pi``; statistics of the iteration."""
-        batch = self.collect(env)
+        def sample(context: np.ndarray) -> np.ndarray:
+            c = np.asarray(context, dtype=np.float64)
+            return self.act(c[None])[0] + chol @ self.rng.standard_normal(self.weight_dim)
+
+        episodes = collector.collect(
+            sample, self.config.episodes_per_iteration, seed=int(seeds.generate_state(1)[0])
+        )
+        return np.concatenate([episodes.contexts, episodes.weights, episodes.returns[:, None]], 1)
+
+    def start(self, collector: Collector) -> list[Stats]:
+        """Nothing happens before the first iteration (the :class:`~et_agent.loop.Agent` API)."""
+        return []
+
+    def train_iteration(self, collector: Collector) -> list[Stats]:
+        """Collect one batch, refit the surrogate, update ``pi``; ``[stats]`` of the iteration."""
+        batch = self.collect(collector)
         if not np.isfinite(batch[:, -1]).all():
             raise ValueError("CMORE: the batch's returns contain NaN or inf")
         self.pool = np.concatenate([self.pool, batch])[-self.config.pool_size :]
         surrogate = self.fit_surrogate(self.pool)
         stats = self.update(surrogate, batch[:, : self.context_dim])
         self.iteration += 1
-        return {"return_mean": float(batch[:, -1].mean()), **stats}
+        return [{"return_mean": float(batch[:, -1].mean()), **stats}]
 
     def fit_surrogate(self, pool: np.ndarray) -> Surrogate:
         """Ridge fit of the quadratic model on ``pool`` rows ``(c, w, R)`` (step 2)."""

@@ -48,8 +48,9 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from benchmarks.baselines.onpolicy import OnPolicy, OnPolicyConfig, mlp
+from benchmarks.baselines.onpolicy import OnPolicy, OnPolicyConfig
 from et_agent.gaussian import Gaussian
+from et_agent.modules import mlp
 from et_agent.movement import TorchDMP
 from et_envs.movement import DMP
 
@@ -112,7 +113,7 @@ class DMPGaussian(nn.Module):
     ) -> None:
         super().__init__()
         self.obs_dim, self.dof, self.k = obs_dim, dmp.dof, dmp.n_steps
-        self.net = mlp(obs_dim, hidden, dmp.dof + dmp.num_weights)
+        self.net = mlp(obs_dim, hidden, dmp.dof + dmp.num_weights, activation="tanh")
         self.dmp = TorchDMP(dmp)
         self.register_buffer("kp", torch.as_tensor(np.asarray(kp), dtype=torch.float32))
         self.register_buffer("kd", torch.as_tensor(np.asarray(kd), dtype=torch.float32))

@@ -37,6 +37,7 @@ import torch
 from torch import Tensor, nn
 
 from et_agent.gaussian import Gaussian
+from et_agent.modules import mlp
 from et_agent.trust_region import TrustRegionConfig, project, projection_stats, trust_region_loss
 
 UPDATES = ("projection", "clip")
@@ -164,7 +165,7 @@ class MLPGaussian(nn.Module):
 
     def __init__(self, input_dim: int, action_dim: int, hidden: tuple[int, ...], init_std: float):
         super().__init__()
-        self.mean = mlp(input_dim, hidden, action_dim)
+        self.mean = mlp(input_dim, hidden, action_dim, activation="tanh")
         self.log_std = nn.Parameter(torch.full((action_dim,), math.log(init_std)))
 
     def forward(self, inputs: Tensor) -> Gaussian:
@@ -233,7 +234,7 @@ class OnPolicy:
         self.trust_region = config.trust_region_config()
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(config.seed + 1)
-            self.critic = mlp(obs_dim, config.critic_hidden_sizes, 1)
+            self.critic = mlp(obs_dim, config.critic_hidden_sizes, 1, activation="tanh")
         self.policy_optimizer = torch.optim.Adam(policy.parameters(), lr=config.policy_lr)
         self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=config.critic_lr)
         self.normalizer = RunningNormalizer(obs_dim)
@@ -416,17 +417,6 @@ class OnPolicy:
         self.normalizer.load_state_dict(state["normalizer"])
         self.generator.set_state(state["generator"])
         self.iteration = int(state["iteration"])
-
-
-def mlp(inputs: int, hidden: tuple[int, ...], outputs: int) -> nn.Sequential:
-    """A tanh MLP ``inputs -> hidden... -> outputs``."""
-    layers: list[nn.Module] = []
-    width = inputs
-    for size in hidden:
-        layers += [nn.Linear(width, size), nn.Tanh()]
-        width = size
-    layers.append(nn.Linear(width, outputs))
-    return nn.Sequential(*layers)
 
 
 def _rows(dist: Gaussian, index: Tensor) -> Gaussian:

@@ -1,31 +1,22 @@
 """``cmore``: :class:`benchmarks.baselines.cmore.CMORE` (Tangkaratt et al., 2017) on the
 task's episodic id.
 
-One iteration uses ``episodes_per_iteration * T`` env steps; the run stops at the first
-iteration boundary at or past the budget. Overrides are :class:`CMOREConfig` fields; ``seed``
-comes from the run spec. Hyperparameters and their sources: ``benchmarks.baselines.cmore``.
-Checkpoint: ``agent.pt`` (``et_agent.checkpoint.save_checkpoint``), the learner's state
-(exact resume).
+The learner runs in :class:`et_agent.loop.Loop` under the harness shell
+:func:`benchmarks.methods.episodic_loop.run_in_loop`, as ``bb-trpl`` (schedule and checkpoint
+there; exact resume). Overrides are :class:`CMOREConfig` fields; ``seed`` comes from the run
+spec. Hyperparameters and their sources: ``benchmarks.baselines.cmore``.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
 from typing import Any
 
-import gymnasium
-import numpy as np
-
 from benchmarks.baselines.cmore import CMORE, CMOREConfig
-from benchmarks.evaluation import Evaluator
-from benchmarks.recorder import Recorder
-from benchmarks.spec import Method, RunSpec, checked_overrides
-from benchmarks.tasks import get_task
-from et_agent.checkpoint import load_checkpoint, save_checkpoint
+from benchmarks.methods.episodic_loop import run_in_loop
+from benchmarks.spec import Method, Run, RunSpec, checked_overrides
 
 _TUNABLE = tuple(f.name for f in dataclasses.fields(CMOREConfig) if f.name != "seed")
-CHECKPOINT = "agent.pt"
 
 
 def config(spec: RunSpec) -> CMOREConfig:
@@ -37,35 +28,11 @@ def resolve(spec: RunSpec) -> dict[str, Any]:
     return dataclasses.asdict(config(spec))
 
 
-def run(spec: RunSpec, run_dir: Path) -> None:
-    task = get_task(spec.task)
-    env = gymnasium.make(task.episodic_id)
-    evaluator = Evaluator(task, spec.eval_episodes)
-    try:
-        agent = CMORE(
-            int(np.prod(env.observation_space.shape)),
-            int(np.prod(env.action_space.shape)),
-            config(spec),
-        )
-        recorder = Recorder(spec, run_dir)
-        checkpoint = recorder.restore()
-        if checkpoint is not None:
-            agent.load_state_dict(load_checkpoint(checkpoint / CHECKPOINT))
+def run(run: Run) -> None:
+    def build(context_dim: int, weight_dim: int) -> CMORE:
+        return CMORE(context_dim, weight_dim, config(run.spec))
 
-        def evaluate() -> dict[str, float]:
-            return evaluator.episodic(agent.act)
-
-        def save(directory: Path) -> None:
-            save_checkpoint(directory / CHECKPOINT, agent.state_dict())
-
-        recorder.begin(evaluate)
-        steps_per_iteration = agent.config.episodes_per_iteration * task.episode_length
-        while not recorder.finished:
-            agent.train_iteration(env)
-            recorder.reached(recorder.env_steps + steps_per_iteration, evaluate, save)
-    finally:
-        evaluator.close()
-        env.close()
+    run_in_loop(run, build, lambda agent: agent.act, "C-MORE")
 
 
 METHOD = Method(

@@ -4,15 +4,14 @@ with PPO on the task's step training id, evaluated on its step id.
 The DMP tracks with the PD gains of the task's episodic env (the controller every episodic
 method uses). Overrides: :class:`OnPolicyConfig` fields except ``update`` / ``seed``, and
 :class:`NDPConfig` fields. Evaluation runs the suite's fixed contexts on the step id one
-episode after another (the policy replans from the env's joint state, which the lockstep
-``Evaluator.step_based`` does not hand to a policy) and summarises them like it. Checkpoint
+episode after another with ``Evaluator.stateful`` (the policy replans from the env's joint
+state, which the lockstep ``Evaluator.step_based`` does not hand to a policy). Checkpoint
 and resume: as ``trpl`` (bit-identical).
 """
 
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
 from typing import Any
 
 import gymnasium
@@ -20,9 +19,9 @@ import numpy as np
 
 from benchmarks.baselines import ndp
 from benchmarks.baselines.onpolicy import OnPolicy, OnPolicyConfig
-from benchmarks.evaluation import Evaluator, _means
+from benchmarks.evaluation import Evaluator
 from benchmarks.methods.trpl import TUNABLE, on_policy_config, run_on_policy
-from benchmarks.spec import Method, RunSpec, checked_overrides
+from benchmarks.spec import Method, Run, RunSpec, checked_overrides
 from benchmarks.tasks import Task, get_task
 
 _DMP_FIELDS = tuple(f.name for f in dataclasses.fields(ndp.NDPConfig))
@@ -67,26 +66,11 @@ def _build(spec: RunSpec):
 
 def evaluate(learner: OnPolicy, evaluator: Evaluator) -> dict[str, float]:
     """One deterministic step-id episode per evaluation context (the Evaluator's contexts)."""
-    env = gymnasium.make(evaluator.task.step_id)
-    returns, infos = np.zeros(len(evaluator.contexts)), []
-    try:
-        for i, context in enumerate(evaluator.contexts):
-            observation, info = env.reset(options={"context": context})
-            learner.inputs.reset(env)
-            done = False
-            while not done:
-                action = learner.act(env, observation)
-                observation, reward, terminated, truncated, info = env.step(action)
-                returns[i] += reward
-                done = terminated or truncated
-            infos.append(info)
-    finally:
-        env.close()
-    return evaluator._columns(_means(returns, infos))
+    return evaluator.stateful(learner.act, learner.inputs.reset)
 
 
-def run(spec: RunSpec, run_dir: Path) -> None:
-    run_on_policy(spec, run_dir, _build(spec), evaluate)
+def run(run: Run) -> None:
+    run_on_policy(run, _build(run.spec), evaluate)
 
 
 METHOD = Method(

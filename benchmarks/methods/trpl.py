@@ -4,9 +4,9 @@ reward, as ``ppo`` / ``sac``).
 
 One iteration uses ``steps_per_iteration`` env steps; the run stops at the first iteration
 boundary at or past the budget. Overrides are :class:`OnPolicyConfig` fields except ``update``
-and ``seed`` (lists for the tuple fields). Checkpoint: ``agent.pt``
-(``et_agent.checkpoint.save_checkpoint``), the learner's state; every iteration starts from a
-seeded reset, so a resumed run continues bit-identically.
+and ``seed`` (lists for the tuple fields). Checkpoint: the learner's state through
+``benchmarks.methods.agent_file``; every iteration starts from a seeded reset, so a resumed
+run continues bit-identically.
 
 :func:`run_on_policy` is the training loop shared with ``ndp``.
 """
@@ -24,16 +24,15 @@ import numpy as np
 from benchmarks.baselines import trpl
 from benchmarks.baselines.onpolicy import OnPolicy, OnPolicyConfig
 from benchmarks.evaluation import Evaluator
+from benchmarks.methods import agent_file
 from benchmarks.recorder import Recorder
-from benchmarks.spec import Method, RunSpec, checked_overrides
+from benchmarks.spec import Method, Run, RunSpec, checked_overrides
 from benchmarks.tasks import Task, get_task
-from et_agent.checkpoint import load_checkpoint, save_checkpoint
 
 #: OnPolicyConfig fields a run may override (``update`` is the method, ``seed`` the spec's)
 TUNABLE = tuple(
     f.name for f in dataclasses.fields(OnPolicyConfig) if f.name not in ("seed", "update")
 )
-CHECKPOINT = "agent.pt"
 
 
 def on_policy_config(
@@ -60,25 +59,22 @@ def resolve(spec: RunSpec) -> dict[str, Any]:
 
 
 def run_on_policy(
-    spec: RunSpec,
-    run_dir: Path,
+    run: Run,
     build: Callable[[Task, gymnasium.Env], OnPolicy],
     evaluate: Callable[[OnPolicy, Evaluator], dict[str, float]],
 ) -> None:
     """Train ``build(task, train_env)`` on the task's step training id under a
     :class:`Recorder`, evaluating with ``evaluate(learner, evaluator)``."""
-    task = get_task(spec.task)
+    task = run.task
     env = gymnasium.make(task.step_train_id)
-    evaluator = Evaluator(task, spec.eval_episodes)
+    evaluator = Evaluator(task, run.spec.eval_episodes)
     try:
         learner = build(task, env)
-        recorder = Recorder(spec, run_dir)
-        checkpoint = recorder.restore()
-        if checkpoint is not None:
-            learner.load_state_dict(load_checkpoint(checkpoint / CHECKPOINT))
+        recorder = Recorder(run)
+        agent_file.restore(recorder, learner, run.spec.method)
 
         def save(directory: Path) -> None:
-            save_checkpoint(directory / CHECKPOINT, learner.state_dict())
+            agent_file.save(directory, learner)
 
         recorder.begin(lambda: evaluate(learner, evaluator))
         while not recorder.finished:
@@ -105,8 +101,8 @@ def _evaluate(learner: OnPolicy, evaluator: Evaluator) -> dict[str, float]:
     return evaluator.step_based(learner.act_observations)
 
 
-def run(spec: RunSpec, run_dir: Path) -> None:
-    run_on_policy(spec, run_dir, _build(spec), _evaluate)
+def run(run: Run) -> None:
+    run_on_policy(run, _build(run.spec), _evaluate)
 
 
 METHOD = Method(

@@ -50,7 +50,7 @@ class WorldModelConfig:
         dim_feedforward: hidden width of each block's feed-forward layer (the paper does not
             state it; ``4 * d_model`` as in Vaswani et al.).
         dropout: dropout probability in the encoder blocks (attention weights and residuals).
-        activation: ``"relu"`` or ``"gelu"``, used in the blocks and in both heads.
+        activation: ``"relu"``, ``"gelu"`` or ``"tanh"``, used in the blocks and in both heads.
         time_patch: ``k``, consecutive desired-trajectory steps per token (1 is the paper).
         predict_states: build the state head; ``False`` is the "return only" ablation.
         state_loss_weight: weight of the state term in :meth:`WorldModel.loss`. That term is a

@@ -1,0 +1,45 @@
+"""The checkpoint file of the harness's own learners (``bb-trpl``, ``cmore``, ``trpl``, ``ndp``).
+
+:data:`AGENT_FILE` in the checkpoint folder holds the learner's ``state_dict()``, written with
+``et_agent.checkpoint.save_checkpoint`` (checksummed, loaded without unpickling: a planted
+pickle is refused, nothing in it runs).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Protocol
+
+from benchmarks.recorder import Recorder
+from et_agent.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+
+AGENT_FILE = "agent.pt"
+
+
+class Stateful(Protocol):
+    def state_dict(self) -> dict[str, Any]: ...
+
+    def load_state_dict(self, state: dict[str, Any]) -> None: ...
+
+
+def restore(recorder: Recorder, learner: Stateful, name: str) -> None:
+    """Load the checkpoint ``recorder`` resumes from, if any, into ``learner``.
+
+    Raises:
+        CheckpointError: the file is missing, damaged or a pickle, or does not hold a state
+            of ``learner`` (``name`` says whose, in the message).
+    """
+    checkpoint = recorder.restore()
+    if checkpoint is None:
+        return
+    path = checkpoint / AGENT_FILE
+    state = load_checkpoint(path)
+    try:
+        learner.load_state_dict(state)
+    except (KeyError, TypeError, ValueError, RuntimeError) as error:
+        raise CheckpointError(f"{path} does not hold a {name} state: {error}") from error
+
+
+def save(directory: Path, learner: Stateful) -> None:
+    """Write ``learner``'s state into the checkpoint folder ``directory``."""
+    save_checkpoint(directory / AGENT_FILE, learner.state_dict())
