@@ -12,7 +12,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from et_envs.movement import ProDMP, ProMP
+from et_envs.movement import DMP, ProDMP, ProMP
 from et_envs.movement.prodmp import boundary_coefficients
 
 
@@ -182,3 +182,57 @@ def torch_primitive(mp: ProMP | ProDMP, dtype: torch.dtype | None = None) -> nn.
     raise TypeError(
         f"torch_primitive: expected an et_envs.movement.ProMP or ProDMP, got {type(mp).__name__}"
     )
+
+
+class TorchDMP(nn.Module):
+    """Batched, differentiable rollout of one ``et_envs.movement.DMP``.
+
+    Buffers ``basis_pos`` and ``basis_vel`` ``(n_steps, 3 + n_basis)`` are copies of the NumPy
+    DMP's exact responses of its Euler integrator to the per-joint inputs
+    ``[y0, yd0, g, (g - y0) w_1, ..., (g - y0) w_n]`` (see that module), so both integrate the
+    same system.
+
+    Args:
+        dmp: the et_envs DMP whose responses to use.
+        dtype: dtype of the buffers; ``None`` means ``torch.get_default_dtype()``.
+    """
+
+    basis_pos: Tensor
+    basis_vel: Tensor
+
+    def __init__(self, dmp: DMP, dtype: torch.dtype | None = None) -> None:
+        super().__init__()
+        if not isinstance(dmp, DMP):
+            raise TypeError(f"TorchDMP: expected an et_envs.movement.DMP, got {type(dmp)}")
+        dtype = torch.get_default_dtype() if dtype is None else dtype
+        self.dof, self.n_basis, self.n_steps = int(dmp.dof), int(dmp.n_basis), int(dmp.n_steps)
+        self.register_buffer("basis_pos", torch.tensor(dmp.basis_pos.copy(), dtype=dtype))
+        self.register_buffer("basis_vel", torch.tensor(dmp.basis_vel.copy(), dtype=dtype))
+
+    @property
+    def num_weights(self) -> int:
+        return self.dof * self.n_basis
+
+    def forward(self, goal: Tensor, w: Tensor, y0: Tensor, yd0: Tensor) -> tuple[Tensor, Tensor]:
+        """Positions and velocities, each ``(B, n_steps, dof)``, at ``t_k = k dt``.
+
+        Args:
+            goal, y0, yd0: ``(B, dof)``: goal, start position, start velocity (per second).
+            w: ``(B, dof * n_basis)``, joint-major forcing weights.
+        """
+        batch = goal.shape[0]
+        for name, value in (("goal", goal), ("y0", y0), ("yd0", yd0)):
+            if value.shape != (batch, self.dof):
+                raise ValueError(
+                    f"TorchDMP: {name} must have shape (B, dof) = ({batch}, {self.dof}), "
+                    f"got {tuple(value.shape)}"
+                )
+        if w.shape != (batch, self.num_weights):
+            raise ValueError(
+                f"TorchDMP: w must have shape (B, {self.num_weights}), got {tuple(w.shape)}"
+            )
+        weights = w.reshape(batch, self.dof, self.n_basis)
+        inputs = torch.cat(
+            (torch.stack((y0, yd0, goal), dim=-1), (goal - y0).unsqueeze(-1) * weights), dim=-1
+        )  # (B, dof, 3 + n_basis)
+        return (inputs @ self.basis_pos.mT).mT, (inputs @ self.basis_vel.mT).mT

@@ -1,0 +1,43 @@
+"""``cmore``: :class:`benchmarks.baselines.cmore.CMORE` (Tangkaratt et al., 2017) on the
+task's episodic id.
+
+The learner runs in :class:`et_agent.loop.Loop` under the harness shell
+:func:`benchmarks.methods.episodic_loop.run_in_loop`, as ``bb-trpl`` (schedule and checkpoint
+there; exact resume). Overrides are :class:`CMOREConfig` fields; ``seed`` comes from the run
+spec. Hyperparameters and their sources: ``benchmarks.baselines.cmore``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+from benchmarks.baselines.cmore import CMORE, CMOREConfig
+from benchmarks.methods.episodic_loop import run_in_loop
+from benchmarks.spec import Method, Run, RunSpec, checked_overrides
+
+_TUNABLE = tuple(f.name for f in dataclasses.fields(CMOREConfig) if f.name != "seed")
+
+
+def config(spec: RunSpec) -> CMOREConfig:
+    """The run's :class:`CMOREConfig`: defaults, the spec's overrides and its seed."""
+    return CMOREConfig(**checked_overrides("cmore", dict(spec.overrides), _TUNABLE), seed=spec.seed)
+
+
+def resolve(spec: RunSpec) -> dict[str, Any]:
+    return dataclasses.asdict(config(spec))
+
+
+def run(run: Run) -> None:
+    def build(context_dim: int, weight_dim: int) -> CMORE:
+        return CMORE(context_dim, weight_dim, config(run.spec))
+
+    run_in_loop(run, build, lambda agent: agent.act, "C-MORE")
+
+
+METHOD = Method(
+    name="cmore",
+    summary="C-MORE (Tangkaratt et al. 2017) on the episodic id",
+    resolve=resolve,
+    run=run,
+)
