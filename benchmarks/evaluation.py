@@ -46,10 +46,17 @@ class Evaluator:
     Args:
         task: the task.
         n_episodes: number of evaluation episodes (contexts).
+        wrap_episodic: applied to the episodic env when it is made (e.g. to record episodes).
     """
 
-    def __init__(self, task: Task, n_episodes: int) -> None:
+    def __init__(
+        self,
+        task: Task,
+        n_episodes: int,
+        wrap_episodic: Callable[[gymnasium.Env], gymnasium.Env] = lambda env: env,
+    ) -> None:
         self.task = task
+        self._wrap_episodic = wrap_episodic
         self.contexts = evaluation_contexts(task, n_episodes)
         self._episodic_env: gymnasium.Env | None = None
         self._step_envs: list[gymnasium.Env] = []
@@ -62,7 +69,7 @@ class Evaluator:
                 with one context at a time, ``k = 1``).
         """
         if self._episodic_env is None:
-            self._episodic_env = gymnasium.make(self.task.episodic_id)
+            self._episodic_env = self._wrap_episodic(gymnasium.make(self.task.episodic_id))
         shape = self._episodic_env.action_space.shape
 
         def weights(context: np.ndarray) -> np.ndarray:

@@ -48,15 +48,22 @@ def progress_columns(task: Task) -> tuple[str, ...]:
 
 
 class ProgressLog:
-    """``progress.csv``: rows of floats, rewritten atomically on every change."""
+    """``progress.csv``: rows of floats, rewritten atomically on every change.
 
-    def __init__(self, path: Path, columns: tuple[str, ...]) -> None:
+    ``more_columns=True`` (for reading) accepts a file whose columns start with ``columns``
+    and adopts all of them (a method's own columns after the harness's).
+    """
+
+    def __init__(self, path: Path, columns: tuple[str, ...], more_columns: bool = False) -> None:
         self.path, self.columns = path, columns
         self.rows: list[dict[str, float]] = []
         if path.exists():
             with path.open(newline="") as file:
                 reader = csv.DictReader(file)
-                if tuple(reader.fieldnames or ()) != columns:
+                found = tuple(reader.fieldnames or ())
+                if more_columns and found[: len(columns)] == columns:
+                    self.columns = columns = found
+                if found != columns:
                     raise ValueError(
                         f"{path}: columns {reader.fieldnames} differ from the expected "
                         f"{list(columns)}; the run directory belongs to another version of the "
@@ -127,9 +134,12 @@ class Checkpoints:
 class Recorder:
     """Evaluation schedule, progress log, checkpoints and time limit of one run (module doc)."""
 
-    def __init__(self, run: Run) -> None:
+    def __init__(self, run: Run, extra_columns: tuple[str, ...] = ()) -> None:
+        """``extra_columns``: the method's own columns after the evaluation's (its
+        ``evaluate()`` must return them too), e.g. ``et``'s model-quality columns."""
         self.spec = run.spec
-        self.progress = ProgressLog(run.directory / PROGRESS, progress_columns(run.task))
+        columns = (*progress_columns(run.task), *extra_columns)
+        self.progress = ProgressLog(run.directory / PROGRESS, columns)
         self.checkpoints = Checkpoints(run.directory)
         self.env_steps = 0
         self._wall_offset = 0.0

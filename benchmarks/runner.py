@@ -208,7 +208,7 @@ def _record_attempt(run_dir: Path, commit: str) -> None:
 
 
 def _final_row(run: Run) -> dict[str, float]:
-    rows = ProgressLog(run.directory / PROGRESS, progress_columns(run.task)).rows
+    rows = ProgressLog(run.directory / PROGRESS, progress_columns(run.task), more_columns=True).rows
     if not rows:
         raise RuntimeError(
             f"{run.spec.name}: method {run.spec.method!r} finished without an evaluation"

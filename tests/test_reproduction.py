@@ -354,9 +354,11 @@ def read_rows(path) -> list[dict[str, float | None]]:
         ]
 
 
-def as_table(rows: list[dict]) -> tuple:
-    columns = tuple(rows[0])
-    return columns, tuple(tuple(row[c] for c in columns) for row in rows)
+def as_table(rows: list[dict], columns: tuple[str, ...]) -> tuple:
+    """The reference ``columns`` of ``rows`` (later columns, e.g. the model-quality ones of
+    issue 15, did not exist then), and whether the rows have all of them."""
+    present = all(c in rows[0] for c in columns)
+    return present, tuple(tuple(row.get(c) for c in columns) for row in rows)
 
 
 def same(a, b) -> bool:
@@ -377,8 +379,8 @@ def test_harness_rows_equal_those_before_the_split(case, tmp_path, one_thread):
     spec, (columns, expected) = SPECS[case]
     run = resolve_run(spec, tmp_path)
     run.method.run(run)
-    got_columns, got = as_table(read_rows(run.directory / "progress.csv"))
-    assert got_columns == columns
+    present, got = as_table(read_rows(run.directory / "progress.csv"), columns)
+    assert present
     assert len(got) == len(expected)
     for row, reference in zip(got, expected, strict=True):
         assert all(same(a, b) for a, b in zip(row, reference, strict=True)), (row, reference)
@@ -398,9 +400,9 @@ def test_et_train_rows_equal_those_before_the_split(tmp_path, one_thread):
         threads=1,
     )
     train(config, tmp_path, progress=False)
-    got_columns, got = as_table(read_rows(tmp_path / "progress.csv"))
     columns, expected = ET_TRAIN_REACHER_DENSE
-    assert got_columns == columns
+    present, got = as_table(read_rows(tmp_path / "progress.csv"), columns)
+    assert present
     rounding_only = {columns.index("policy_loss"), columns.index("predicted_return")}
     for row, reference in zip(got, expected, strict=True):
         for i, (a, b) in enumerate(zip(row, reference, strict=True)):

@@ -8,7 +8,10 @@ harness's :class:`~benchmarks.recorder.Recorder`, like every other method, at th
 schedule: after every ``eval_every`` iterations and after the last one (the evaluation is the
 policy's mean on the suite's fixed contexts, as in ``et-train``). The checkpoint is
 ``agent.pt``: the loop's whole state, written with ``et_agent.checkpoint.save_checkpoint``
-(checksummed, loaded without unpickling).
+(checksummed, loaded without unpickling). Each row also has the model-quality columns
+``et_agent.metrics.QUALITY_COLUMNS`` (``EpisodeTransformer.model_quality``: the model's
+held-out predictions of the episodes collected since the last row, and ``model_gap`` on the
+evaluation episodes), as ``et-train`` writes them.
 
 Set by the harness: ``seed``, ``env_steps``, ``eval_episodes``, ``eval_every`` (iterations:
 ``spec.eval_every // (n_collect * T)``, at least 1) and ``threads = 1`` unless overridden
@@ -31,7 +34,8 @@ from benchmarks.spec import Method, Run, RunSpec, checked_overrides
 from benchmarks.tasks import get_task
 from et_agent import config as et_config
 from et_agent.checkpoint import load_checkpoint, save_checkpoint
-from et_agent.loop import Loop
+from et_agent.loop import EpisodeRecorder, Loop
+from et_agent.metrics import QUALITY_COLUMNS
 from et_agent.policy import NumpyPolicy
 from et_agent.train import build, load_loop_state
 
@@ -65,9 +69,15 @@ def run(run: Run) -> None:
     run_config = config(spec)
     torch.set_num_threads(run_config.threads)
     loop, n_iterations = build(run_config)
-    evaluator = Evaluator(run.task, spec.eval_episodes)
+    recording: list[EpisodeRecorder] = []
+
+    def record(env):
+        recording.append(EpisodeRecorder(env))
+        return recording[-1]
+
+    evaluator = Evaluator(run.task, spec.eval_episodes, wrap_episodic=record)
     try:
-        recorder = Recorder(run)
+        recorder = Recorder(run, extra_columns=QUALITY_COLUMNS)
         checkpoint = recorder.restore()
         if checkpoint is not None:
             path = checkpoint / AGENT_FILE
@@ -75,7 +85,8 @@ def run(run: Run) -> None:
         mean = NumpyPolicy(lambda context: loop.agent.act(context, deterministic=True))
 
         def evaluate() -> dict[str, float]:
-            return evaluator.episodic(mean)
+            summary = evaluator.episodic(mean)
+            return {**summary, **loop.agent.model_quality(recording[0].take())}
 
         def save(directory: Path) -> None:
             save_checkpoint(directory / AGENT_FILE, loop.state_dict())

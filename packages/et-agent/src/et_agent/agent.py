@@ -11,6 +11,12 @@ drives it; ``et_agent.train`` is the ``et-train`` shell around that.
 
 The agent sees the task only through the episodic env's interface (contexts, MP weights,
 returns, recorded states, ``info``): it knows nothing about MuJoCo.
+
+Model quality (:meth:`~EpisodeTransformer.model_quality`): every episode collected after the
+seed phase is scored by the model (one forward pass per collection, in evaluation mode)
+*before* it enters the buffer, so its prediction is held-out; the shells report the R², rank
+correlation and absolute error of those predictions (:mod:`et_agent.metrics`) once per log row,
+with the mean over-prediction on the evaluation episodes (``model_gap``).
 """
 
 from __future__ import annotations
@@ -18,16 +24,24 @@ from __future__ import annotations
 from typing import Any
 
 import gymnasium
+import numpy as np
 import torch
 from torch import Tensor
 
+from et_agent import metrics
 from et_agent.buffer import EpisodeBatch, EpisodeBuffer
 from et_agent.config import TrainConfig
 from et_agent.imagination import policy_loss
-from et_agent.loop import Collector, Stats, TrainingDiverged, finite_stats
+from et_agent.loop import Collector, Episodes, Stats, TrainingDiverged, finite_stats
 from et_agent.movement import TorchProMP
 from et_agent.policy import EMAPolicy, GaussianPolicy, NumpyPolicy
-from et_agent.world_model import ModelBatch, WorldModel, fit_step
+from et_agent.world_model import (
+    ModelBatch,
+    WorldModelEnsemble,
+    build_world_model,
+    evaluating,
+    fit_step,
+)
 
 
 class EpisodeTransformer:
@@ -53,16 +67,28 @@ class EpisodeTransformer:
         weight_dim = env.action_space.shape[0]
         self.horizon = episodic.promp.T
         self.policy = GaussianPolicy(context_dim, weight_dim, config.policy)
-        self.old_policy = EMAPolicy(self.policy, config.ema_decay)
-        self.model = WorldModel(
-            context_dim, self.horizon, 2 * self.promp.dof, episodic.state_dim, config.model
+        self.old_policy = EMAPolicy(self.policy, config.ema_decay, config.ema_decay_cov)
+        self.model = build_world_model(
+            context_dim,
+            self.horizon,
+            2 * self.promp.dof,
+            weight_dim,
+            episodic.state_dim,
+            config.model,
         )
         self.policy_optimizer = torch.optim.Adam(self.policy.parameters(), lr=config.policy_lr)
-        self.model_optimizer = torch.optim.Adam(self.model.parameters(), lr=config.model_lr)
+        if config.model_weight_decay > 0:
+            self.model_optimizer = torch.optim.AdamW(
+                self.model.parameters(), lr=config.model_lr, weight_decay=config.model_weight_decay
+            )
+        else:
+            self.model_optimizer = torch.optim.Adam(self.model.parameters(), lr=config.model_lr)
         self.buffer = EpisodeBuffer(
             capacity, context_dim, weight_dim, self.promp.dof, self.horizon, episodic.state_dim
         )
         self._sample = NumpyPolicy(lambda context: self.act(context, deterministic=False))
+        # (predicted, real) returns of the episodes collected since the last model_quality()
+        self._held_out: list[tuple[Tensor, Tensor]] = []
 
     # ------------------------------------------------------------------ acting
 
@@ -74,9 +100,13 @@ class EpisodeTransformer:
             return self.policy.mean_action(context)
         return self.policy(context).rsample(generator=self.generator)
 
-    def collect(self, collector: Collector, n: int) -> None:
-        """``n`` episodes with sampled weights, stored in the buffer."""
+    def collect(self, collector: Collector, n: int, *, score: bool = True) -> None:
+        """``n`` episodes with sampled weights, stored in the buffer; with ``score``, the
+        model's predictions of their returns are kept first (for :meth:`model_quality`)."""
         episodes = collector.collect(self._sample, n)
+        if score:
+            returns = torch.as_tensor(episodes.returns, dtype=torch.float32)
+            self._held_out.append((self.predict_returns(episodes), returns))
         for context, weights, episode_return, info in zip(
             episodes.contexts, episodes.weights, episodes.returns, episodes.infos, strict=True
         ):
@@ -89,18 +119,26 @@ class EpisodeTransformer:
     def start(self, collector: Collector) -> list[Stats]:
         """The seed phase: ``n_seed`` episodes with the initial policy, the normalisers fitted
         to them, then ``n_pretrain`` model updates; their statistics."""
-        self.collect(collector, self.config.n_seed)
+        self.collect(collector, self.config.n_seed, score=False)  # no model yet
         self.fit_normalisers()
         return [self.update_model(self.sample_batch()) for _ in range(self.config.n_pretrain)]
 
     def train_iteration(self, collector: Collector) -> list[Stats]:
         """``n_collect`` episodes, then ``n_updates`` model + policy updates; their statistics."""
         self.collect(collector, self.config.n_collect)
+        every = self.config.refit_normalisers_every
+        if every is not None and self.iterations_done % every == 0:
+            self.fit_normalisers()
         stats = []
         for _ in range(self.config.n_updates):
             batch = self.sample_batch()
             stats += [self.update_model(batch), self.update_policy(batch)]
         return stats
+
+    @property
+    def iterations_done(self) -> int:
+        """Iterations whose episodes are in the buffer (0 during and after the seed phase)."""
+        return max(0, len(self.buffer) - self.config.n_seed) // self.config.n_collect
 
     def fit_normalisers(self) -> None:
         """Fit the world model's normalisers to every episode in the buffer."""
@@ -109,12 +147,56 @@ class EpisodeTransformer:
             self.model.fit_normalisers(data.context, self.desired(data), data.states, data.returns)
 
     def sample_batch(self) -> EpisodeBatch:
-        """``batch_size`` episodes drawn uniformly (with replacement) from the buffer."""
-        return self.buffer.sample(self.config.batch_size, self.generator)
+        """``batch_size`` episodes drawn with replacement from the buffer: uniformly, or
+        recency-weighted with ``config.sample_half_life``."""
+        return self.buffer.sample(
+            self.config.batch_size, self.generator, self.config.sample_half_life
+        )
+
+    def encode(self, weights: Tensor, q0: Tensor) -> Tensor:
+        """The model's input for MP weights ``(B, d)`` and start positions ``(B, dof)``: the
+        desired trajectory ``(B, T, 2 dof)``, or the weights themselves for ``"mlp-weights"``."""
+        if self.config.model.architecture == "mlp-weights":
+            return weights
+        return self.promp(weights, q0)
 
     def desired(self, batch: EpisodeBatch) -> Tensor:
-        """Desired trajectories ``(B, T, 2 dof)`` of a batch, recomputed from its weights."""
-        return self.promp(batch.weights, batch.q0)
+        """The model input of a batch (:meth:`encode`; desired trajectories ``(B, T, 2 dof)``
+        for the trajectory models), recomputed from its weights."""
+        return self.encode(batch.weights, batch.q0)
+
+    @torch.no_grad()
+    def predict_returns(self, episodes: Episodes) -> Tensor:
+        """The model's ``R_hat`` ``(N,)`` in return units for episodes the env ran (their
+        contexts, weights and ``info["initial_position"]``), in evaluation mode."""
+        context = torch.as_tensor(episodes.contexts, dtype=torch.float32)
+        weights = torch.as_tensor(episodes.weights, dtype=torch.float32)
+        q0 = np.stack([info["initial_position"] for info in episodes.infos])
+        q0 = torch.as_tensor(q0, dtype=torch.float32)
+        with evaluating(self.model):
+            return self.model.predict_return(context, self.encode(weights, q0))
+
+    def model_quality(self, evaluation: Episodes | None = None) -> Stats:
+        """:data:`et_agent.metrics.QUALITY_COLUMNS` for the episodes collected since the last
+        call (then forgotten) and, as ``model_gap``, for ``evaluation`` (the policy-mean
+        episodes of the log row; NaN when ``None``, empty, or before the model exists).
+
+        The predictions were made before the episodes were trained on. NaN where a metric is
+        undefined (see :mod:`et_agent.metrics`; e.g. fewer than 2 episodes since the last row).
+        """
+        if self._held_out:
+            predicted, real = (torch.cat(parts) for parts in zip(*self._held_out, strict=True))
+        else:
+            predicted = real = torch.zeros(0)
+        self._held_out = []
+        stats = metrics.return_prediction_quality(predicted.numpy(), real.numpy())
+        if evaluation is None or len(evaluation.returns) == 0 or len(self.buffer) == 0:
+            stats["model_gap"] = float("nan")
+        else:
+            stats["model_gap"] = metrics.gap(
+                self.predict_returns(evaluation).numpy(), evaluation.returns
+            )
+        return stats
 
     def update_model(self, batch: EpisodeBatch) -> Stats:
         """One world-model step on ``batch`` (Eq. 4); ``model_loss``, ``model_return_loss``,
@@ -139,8 +221,10 @@ class EpisodeTransformer:
         """One imagined update (Eq. 6) of theta on the batch's contexts, then the EMA update
         of the old policy; ``policy_loss`` and the diagnostics of ``policy_loss()``.
 
-        The model scores imagined trajectories in its normalised return units (the scale the
-        trust-region weight ``beta`` is set for); its parameters get no gradient.
+        The model scores imagined trajectories in evaluation mode (no dropout), in its
+        normalised return units or in return units (``config.policy_return_units``); with
+        ``config.ensemble_penalty`` the score is the members' mean minus ``lambda`` times
+        their std. Its parameters get no gradient.
 
         Raises:
             TrainingDiverged: the loss is NaN or inf (checked before the step, so the policy
@@ -148,16 +232,22 @@ class EpisodeTransformer:
         """
         config = self.config
 
-        def predict_normalised_return(context: Tensor, desired: Tensor) -> Tensor:
-            return self.model.predict_return(context, desired, normalised=True)
+        normalised = config.policy_return_units == "normalised"
+
+        def predict(context: Tensor, desired: Tensor) -> Tensor:
+            if config.ensemble_penalty > 0 and isinstance(self.model, WorldModelEnsemble):
+                members = self.model.predict_members(context, desired, normalised)
+                return members.mean(0) - config.ensemble_penalty * members.std(0)
+            return self.model.predict_return(context, desired, normalised=normalised)
 
         self.model.requires_grad_(False)
+        self.model.eval()
         try:
             loss, stats = policy_loss(
                 self.policy,
                 self.old_policy,
-                predict_normalised_return,
-                self.promp,
+                predict,
+                self.encode,
                 batch.context,
                 batch.q0,
                 update="reinforce" if config.update == "trust-region-reinforce" else "backprop",
@@ -172,6 +262,7 @@ class EpisodeTransformer:
             self.policy_optimizer.step()
         finally:
             self.model.requires_grad_(True)
+            self.model.train()
         self.old_policy.update(self.policy)
         return {"policy_loss": loss.item(), **stats}
 
@@ -187,6 +278,7 @@ class EpisodeTransformer:
             "model_optimizer": self.model_optimizer.state_dict(),
             "buffer": self.buffer.state_dict(),
             "torch_generator": self.generator.get_state(),
+            "held_out": [torch.stack(pair) for pair in self._held_out],
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -199,3 +291,4 @@ class EpisodeTransformer:
         self.model_optimizer.load_state_dict(state["model_optimizer"])
         self.buffer.load_state_dict(state["buffer"])
         self.generator.set_state(state["torch_generator"])
+        self._held_out = [(pair[0].clone(), pair[1].clone()) for pair in state["held_out"]]

@@ -87,11 +87,20 @@ class EpisodeBuffer:
         """Every stored episode (views, not copies)."""
         return EpisodeBatch(*(self._data[name][: self.size] for name in FIELDS))
 
-    def sample(self, batch_size: int, generator: torch.Generator) -> EpisodeBatch:
-        """``batch_size`` episodes drawn uniformly with replacement from all stored ones."""
+    def sample(
+        self, batch_size: int, generator: torch.Generator, half_life: float | None = None
+    ) -> EpisodeBatch:
+        """``batch_size`` episodes drawn with replacement from all stored ones: uniformly
+        (``half_life=None``), or with probability proportional to ``0.5 ** (age / half_life)``
+        where ``age`` is 0 for the newest episode, 1 for the one before, and so on."""
         if self.size == 0:
             raise RuntimeError("EpisodeBuffer.sample: the buffer is empty")
-        index = torch.randint(self.size, (batch_size,), generator=generator)
+        if half_life is None:
+            index = torch.randint(self.size, (batch_size,), generator=generator)
+        else:
+            index = torch.multinomial(
+                recency_weights(self.size, half_life), batch_size, True, generator=generator
+            )
         return EpisodeBatch(*(self._data[name][index] for name in FIELDS))
 
     def state_dict(self) -> dict:
@@ -116,3 +125,12 @@ class EpisodeBuffer:
                 )
             self._data[name][:size] = stored
         self.size = size
+
+
+def recency_weights(size: int, half_life: float) -> Tensor:
+    """Unnormalised sampling weights ``0.5 ** (age / half_life)`` of ``size`` episodes in
+    insertion order, ``(size,)`` float64 (the last entry, the newest, is 1)."""
+    if not half_life > 0:
+        raise ValueError(f"recency_weights: half_life must be > 0, got {half_life!r}")
+    age = torch.arange(size - 1, -1, -1, dtype=torch.float64)
+    return torch.pow(0.5, age / half_life)

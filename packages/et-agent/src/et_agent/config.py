@@ -22,6 +22,10 @@ from et_agent.world_model import WorldModelConfig
 Update = Literal["trust-region-backprop", "entropy-backprop", "trust-region-reinforce"]
 UPDATES: tuple[str, ...] = typing.get_args(Update)
 
+#: The units of ``R_hat`` in the policy loss (``TrainConfig.policy_return_units``).
+ReturnUnits = Literal["normalised", "paper"]
+RETURN_UNITS: tuple[str, ...] = typing.get_args(ReturnUnits)
+
 #: Default desired-trajectory steps per token; k = 1 is the paper. Chosen from the
 #: benchmarks/perf_agent.py measurement quoted in the README ("Time patching").
 DEFAULT_TIME_PATCH = 5
@@ -59,6 +63,23 @@ class TrainConfig:
         checkpoint_every: write the checkpoint every this many iterations (and at the end).
         tensorboard: also log to TensorBoard (needs the ``tensorboard`` extra).
         threads: ``torch.set_num_threads`` for the run.
+        policy_return_units: the units of ``R_hat`` in the policy loss ``-R_hat + beta KL``:
+            ``"normalised"`` (the model's standardised returns, this package's behaviour so
+            far) or ``"paper"`` (return units, as Eq. 6 / Listing 1; the paper preset's
+            choice). ``"normalised"`` with ``beta`` is the ``"paper"`` loss with
+            ``beta * sigma_R`` divided by ``sigma_R`` (the return normaliser's std): the same
+            optimum; Adam's steps differ only by its ``eps``.
+        ema_decay_cov: ``alpha`` of the old policy's covariance parameters; ``None`` means
+            ``ema_decay``. Smaller values let the covariance shrink faster.
+        sample_half_life: recency-weighted batches: an episode ``a`` episodes older than the
+            newest is drawn with relative probability ``0.5 ** (a / sample_half_life)``;
+            ``None`` (default) samples uniformly, as Algorithm 1.
+        refit_normalisers_every: refit the model's normalisers to the whole buffer every this
+            many iterations (``None``: only once, after the seed phase).
+        model_weight_decay: > 0 trains the model with AdamW of this decoupled weight decay
+            (0: Adam, as the paper).
+        ensemble_penalty: ``lambda`` of the pessimistic policy objective ``mean - lambda *
+            std`` over the ensemble's members (needs ``model.ensemble_size > 1``; 0: the mean).
     """
 
     task: str = "ET/Reacher5d-sparse-episodic-v0"
@@ -84,6 +105,12 @@ class TrainConfig:
     checkpoint_every: int = 100
     tensorboard: bool = False
     threads: int = 2
+    policy_return_units: ReturnUnits = "normalised"
+    ema_decay_cov: float | None = None
+    sample_half_life: float | None = None
+    refit_normalisers_every: int | None = None
+    model_weight_decay: float = 0.0
+    ensemble_penalty: float = 0.0
 
     def __post_init__(self) -> None:
         positive = (
@@ -130,6 +157,41 @@ class TrainConfig:
                 )
         if self.update not in UPDATES:
             raise ConfigError(f"TrainConfig.update must be one of {UPDATES}, got {self.update!r}")
+        self._check_options()
+
+    def _check_options(self) -> None:
+        """The learning options of issue 15 (policy units, EMA, sampling, model training)."""
+        if self.policy_return_units not in RETURN_UNITS:
+            raise ConfigError(
+                f"TrainConfig.policy_return_units must be one of {RETURN_UNITS}, "
+                f"got {self.policy_return_units!r}"
+            )
+        if self.ema_decay_cov is not None and not (
+            _is_real(self.ema_decay_cov) and 0.0 <= self.ema_decay_cov <= 1.0
+        ):
+            raise ConfigError(
+                f"TrainConfig.ema_decay_cov must be in [0, 1] or None, got {self.ema_decay_cov!r}"
+            )
+        if self.sample_half_life is not None and not (
+            _is_real(self.sample_half_life)
+            and math.isfinite(self.sample_half_life)
+            and self.sample_half_life > 0
+        ):
+            raise ConfigError(
+                "TrainConfig.sample_half_life must be finite and > 0 or None, "
+                f"got {self.sample_half_life!r}"
+            )
+        if self.refit_normalisers_every is not None:
+            _check_int("refit_normalisers_every", self.refit_normalisers_every, 1)
+        for name in ("model_weight_decay", "ensemble_penalty"):
+            value = getattr(self, name)
+            if not (_is_real(value) and math.isfinite(value) and value >= 0):
+                raise ConfigError(f"TrainConfig.{name} must be finite and >= 0, got {value!r}")
+        if self.ensemble_penalty > 0 and self.model.ensemble_size < 2:
+            raise ConfigError(
+                "TrainConfig.ensemble_penalty needs an ensemble: set model.ensemble_size >= 2 "
+                f"(it is {self.model.ensemble_size})"
+            )
 
 
 class ConfigError(ValueError):

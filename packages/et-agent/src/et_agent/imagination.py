@@ -29,13 +29,16 @@ from et_agent.movement import TorchProMP
 from et_agent.trust_region import TrustRegionConfig, project, projection_stats, trust_region_loss
 
 ReturnPredictor = Callable[[Tensor, Tensor], Tensor]
+#: ``(weights (B, d), q0 (B, dof)) -> model input``: the torch ProMP, or any encoding a world
+#: model reads (the MP weights themselves for the ``"mlp-weights"`` model).
+Encoder = Callable[[Tensor, Tensor], Tensor]
 
 
 def policy_loss(
     policy: Callable[[Tensor], Gaussian],
     old_policy: Callable[[Tensor], Gaussian] | None,
     predict_return: ReturnPredictor,
-    promp: TorchProMP,
+    promp: TorchProMP | Encoder,
     context: Tensor,
     q0: Tensor,
     *,
@@ -50,7 +53,8 @@ def policy_loss(
         policy: ``context -> Gaussian`` over MP weights (the one being trained).
         old_policy: the EMA old policy; required with a trust region, ignored without.
         predict_return: differentiable return predictor (see the module docstring).
-        promp: the torch ProMP of the task.
+        promp: the torch ProMP of the task (or another :data:`Encoder` of the weights, whose
+            output ``predict_return`` takes in place of the desired trajectory).
         context: ``(B, d_c)``; q0: ``(B, dof)`` start positions for those contexts.
         update: ``"backprop"`` or ``"reinforce"``.
         trust_region: projection settings, or ``None`` for the no-trust-region ablation.

@@ -106,6 +106,39 @@ class Collector:
         self.env.unwrapped.np_random.bit_generator.state = json.loads(state["env_generator"])
 
 
+class EpisodeRecorder(gymnasium.Wrapper):
+    """Passes an episodic env through and keeps every episode it runs, for :meth:`take`.
+
+    The shells wrap their evaluation env in it, so the agent can score the evaluation
+    episodes with its model afterwards (``model_gap``) without running them again.
+    """
+
+    def __init__(self, env: gymnasium.Env) -> None:
+        super().__init__(env)
+        self._episodes: list[tuple[np.ndarray, np.ndarray, float, dict[str, Any]]] = []
+
+    def step(self, action):
+        observation, episode_return, terminated, truncated, info = self.env.step(action)
+        context = np.asarray(info.get("context", observation), dtype=np.float64)
+        self._episodes.append((context, np.asarray(action, dtype=np.float64), episode_return, info))
+        return observation, episode_return, terminated, truncated, info
+
+    def take(self) -> Episodes:
+        """The episodes run since the last call (and forget them)."""
+        episodes, self._episodes = self._episodes, []
+        if not episodes:
+            shape = self.env.action_space.shape
+            empty = np.zeros((0, *self.env.observation_space.shape))
+            return Episodes(empty, np.zeros((0, *shape)), np.zeros(0), [])
+        contexts, weights, returns, infos = zip(*episodes, strict=True)
+        return Episodes(
+            np.stack(contexts),
+            np.stack(weights),
+            np.asarray(returns, dtype=np.float64),
+            list(infos),
+        )
+
+
 class StatsLog:
     """Running lists of statistics; :meth:`means` averages (and clears) them for one row."""
 

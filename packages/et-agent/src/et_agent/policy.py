@@ -163,13 +163,24 @@ class EMAPolicy(nn.Module):
     Args:
         policy: the module to follow; it is deep-copied, the copy never requires grad.
         decay: ``alpha`` in ``[0, 1]``; the copy lags ``1 / (1 - alpha)`` updates on average.
+        cov_decay: ``alpha`` of the covariance parameters (names starting with ``cov_``:
+            ``cov_param`` or ``cov_head``); ``None`` means ``decay``. A smaller value lets the
+            old policy's covariance follow the current one faster, so the covariance bound
+            lets it shrink faster while the mean stays as tightly bound.
     """
 
-    def __init__(self, policy: nn.Module, decay: float = 0.995) -> None:
+    def __init__(
+        self, policy: nn.Module, decay: float = 0.995, cov_decay: float | None = None
+    ) -> None:
         super().__init__()
-        if not (0.0 <= decay <= 1.0):
-            raise ValueError(f"EMAPolicy: decay must be in [0, 1], got {decay}")
+        for name, value in (
+            ("decay", decay),
+            ("cov_decay", decay if cov_decay is None else cov_decay),
+        ):
+            if not (0.0 <= value <= 1.0):
+                raise ValueError(f"EMAPolicy: {name} must be in [0, 1], got {value}")
         self.decay = float(decay)
+        self.cov_decay = self.decay if cov_decay is None else float(cov_decay)
         self.policy = copy.deepcopy(policy).requires_grad_(False)
 
     @torch.no_grad()
@@ -181,9 +192,10 @@ class EMAPolicy(nn.Module):
         """
         params = _matched("parameter", self.policy.named_parameters(), policy.named_parameters())
         buffers = _matched("buffer", self.policy.named_buffers(), policy.named_buffers())
-        for old, new in params:
-            old.lerp_(new, 1.0 - self.decay)
-        for old, new in buffers:
+        for name, old, new in params:
+            decay = self.cov_decay if name.startswith("cov_") else self.decay
+            old.lerp_(new, 1.0 - decay)
+        for _, old, new in buffers:
             old.copy_(new)
 
     @torch.no_grad()
@@ -192,8 +204,9 @@ class EMAPolicy(nn.Module):
         return self.policy(context)
 
 
-def _matched(kind: str, lagged, current) -> list[tuple[Tensor, Tensor]]:
-    """Pairs ``(lagged, current)`` of same-named tensors; ``ValueError`` if they do not match."""
+def _matched(kind: str, lagged, current) -> list[tuple[str, Tensor, Tensor]]:
+    """Triples ``(name, lagged, current)`` of same-named tensors; ``ValueError`` if they
+    do not match."""
     lagged, current = dict(lagged), dict(current)
     if lagged.keys() != current.keys():
         raise ValueError(
@@ -206,7 +219,7 @@ def _matched(kind: str, lagged, current) -> list[tuple[Tensor, Tensor]]:
                 f"EMAPolicy.update: {kind} {name!r} has shape {tuple(current[name].shape)}, "
                 f"the lagged copy's is {tuple(old.shape)}"
             )
-    return [(old, current[name]) for name, old in lagged.items()]
+    return [(name, old, current[name]) for name, old in lagged.items()]
 
 
 class NumpyPolicy:

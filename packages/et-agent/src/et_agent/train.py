@@ -39,7 +39,7 @@ from et_agent.checkpoint import (
 )
 from et_agent.config import ConfigError, TrainConfig, config_from_dict, config_to_dict
 from et_agent.deploy import save_policy
-from et_agent.loop import Collector, Loop, TrainingDiverged
+from et_agent.loop import Collector, EpisodeRecorder, Loop, TrainingDiverged
 from et_agent.plots import plot_learning_curve
 from et_agent.policy import NumpyPolicy
 from et_envs.evaluation import evaluate_episodic, evaluation_contexts
@@ -102,7 +102,7 @@ class _Run:
     def __init__(self, config: TrainConfig, out_dir: Path, loop: Loop, n_iterations: int):
         self.config, self.out_dir, self.loop = config, out_dir, loop
         self.n_iterations = n_iterations
-        self.eval_env = gymnasium.make(config.task)
+        self.eval_env = EpisodeRecorder(gymnasium.make(config.task))
         self.eval_contexts = evaluation_contexts(config.task, config.eval_episodes)
         self.rows: list[dict[str, float]] = []
         self.wall_s = 0.0
@@ -119,8 +119,10 @@ class _Run:
         return evaluate_episodic(self.eval_env, mean, self.eval_contexts)
 
     def log(self) -> dict[str, float]:
-        """Evaluate, append one row to the log (averages of the updates since the last row)."""
+        """Evaluate, append one row to the log (averages of the updates since the last row,
+        and the model's quality on the episodes since then: ``agent.model_quality``)."""
         evaluation = self.evaluate()
+        quality = self.loop.agent.model_quality(self.eval_env.take())
         row = {
             "iteration": self.loop.iteration,
             "episodes": len(self.loop.agent.buffer),
@@ -130,6 +132,7 @@ class _Run:
             "eval_success": evaluation.pop("success"),
             **{f"eval_{key}": value for key, value in evaluation.items()},
             **self.loop.log.means(),
+            **quality,
         }
         self.rows.append(row)
         _write_csv(self.out_dir / PROGRESS, self.rows)

@@ -27,16 +27,23 @@ is differentiable with respect to ``c`` and ``tau`` (the policy update backpropa
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
+import typing
+from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Literal, NamedTuple
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
 from et_agent.modules import ACTIVATIONS, Activation, Normaliser, mlp
+
+#: World-model architectures (``WorldModelConfig.architecture``).
+Architecture = Literal["transformer", "mlp-weights", "mlp-trajectory"]
+ARCHITECTURES: tuple[str, ...] = typing.get_args(Architecture)
 
 
 @dataclass(frozen=True)
@@ -58,6 +65,14 @@ class WorldModelConfig:
             the paper's Eq. 4.
         max_grad_norm: clip the model gradient to this global L2 norm in :func:`fit_step`;
             ``None`` disables clipping.
+        architecture: ``"transformer"`` (the paper's, over ``(c, tau)``), ``"mlp-trajectory"``
+            (an MLP over ``c`` and the flattened ``tau``) or ``"mlp-weights"`` (an MLP over
+            ``c`` and the MP weights ``w``); see :func:`build_world_model`. The MLPs predict
+            the return only (no state head, ``predict_states`` is not used); they use
+            ``mlp_hidden``, ``activation`` and ``dropout`` and none of the transformer fields.
+        mlp_hidden: hidden widths of the MLP architectures.
+        ensemble_size: ``K`` independently initialised models trained on the same batches;
+            the policy is trained on their mean prediction (:class:`WorldModelEnsemble`).
     """
 
     d_model: int = 128
@@ -70,9 +85,28 @@ class WorldModelConfig:
     predict_states: bool = True
     state_loss_weight: float = 1.0
     max_grad_norm: float | None = None
+    architecture: Architecture = "transformer"
+    mlp_hidden: tuple[int, ...] = (256, 256)
+    ensemble_size: int = 1
 
     def __post_init__(self) -> None:
-        for name in ("d_model", "n_blocks", "n_heads", "dim_feedforward", "time_patch"):
+        if self.architecture not in ARCHITECTURES:
+            raise ValueError(
+                f"WorldModelConfig.architecture must be one of {ARCHITECTURES}, "
+                f"got {self.architecture!r}"
+            )
+        if any(isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in self.mlp_hidden):
+            raise ValueError(
+                f"WorldModelConfig.mlp_hidden must be positive ints, got {self.mlp_hidden!r}"
+            )
+        for name in (
+            "ensemble_size",
+            "d_model",
+            "n_blocks",
+            "n_heads",
+            "dim_feedforward",
+            "time_patch",
+        ):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"WorldModelConfig.{name} must be a positive int, got {value!r}")
@@ -242,28 +276,8 @@ class WorldModel(nn.Module):
     def _check(
         self, name: str, x: Tensor, dims: tuple[int, ...], labels: str, batch: int | None = None
     ) -> int:
-        """Raise unless ``x`` is a finite tensor of the model's dtype with shape ``(B, *dims)``.
-
-        ``B`` must equal ``batch`` when given; returns ``B``.
-        """
-        expected = "(" + ", ".join(["B", *map(str, dims)]) + (",)" if not dims else ")")
-        if not isinstance(x, Tensor):
-            raise TypeError(f"{name} must be a torch.Tensor of shape {expected}, got {type(x)}")
-        if (
-            x.dim() != 1 + len(dims)
-            or tuple(x.shape[1:]) != dims
-            or (batch is not None and x.shape[0] != batch)
-        ):
-            same_batch = "" if batch is None else f" with B = {batch}"
-            raise ValueError(
-                f"{name} must have shape {expected} = {labels}{same_batch}, got {tuple(x.shape)}"
-            )
-        dtype = self.pos_embedding.dtype
-        if x.dtype != dtype:
-            raise TypeError(f"{name} must have dtype {dtype} (the model's), got {x.dtype}")
-        if not torch.isfinite(x).all():
-            raise ValueError(f"{name} contains NaN or inf")
-        return x.shape[0]
+        """:func:`_check_tensor` with the model's dtype; returns ``B``."""
+        return _check_tensor(name, x, dims, labels, self.pos_embedding.dtype, batch)
 
     def _check_batch(
         self, context: Tensor, desired: Tensor, states: Tensor | None, returns: Tensor | None
@@ -363,8 +377,180 @@ class WorldModel(nn.Module):
         return ModelLoss(total, return_loss, state_loss)
 
 
+class MLPReturnModel(nn.Module):
+    """An MLP ``g(c, x) -> R_hat`` over the context and a flattened input ``x`` (no state head).
+
+    ``x`` is the desired trajectory ``tau`` ``(B, T, d_s)`` (architecture ``"mlp-trajectory"``)
+    or the MP weights ``w`` ``(B, d_w)`` (``"mlp-weights"``); ``input_shape`` is its shape
+    without ``B``, and its normaliser is per last-axis feature (pooled over time for ``tau``).
+    Same interface as :class:`WorldModel` (``fit_normalisers``, ``forward``,
+    ``predict_return``, ``loss``); ``forward`` returns ``states=None``, and states given to
+    ``fit_normalisers`` / ``loss`` are ignored. Hidden layers: ``Linear, activation,
+    Dropout(config.dropout)`` per width of ``config.mlp_hidden``.
+    """
+
+    def __init__(self, context_dim: int, input_shape: tuple[int, ...], config: WorldModelConfig):
+        super().__init__()
+        self.config = config
+        self.context_dim = context_dim
+        self.input_shape = tuple(input_shape)
+        self.context_norm = Normaliser((context_dim,))
+        self.desired_norm = Normaliser((self.input_shape[-1],))
+        self.return_norm = Normaliser(())
+        layers: list[nn.Module] = []
+        width = context_dim + math.prod(self.input_shape)
+        for size in config.mlp_hidden:
+            layers += [
+                nn.Linear(width, size),
+                ACTIVATIONS[config.activation](),
+                nn.Dropout(config.dropout),
+            ]
+            width = size
+        self.net = nn.Sequential(*layers, nn.Linear(width, 1))
+
+    def _check_inputs(self, context: Tensor, x: Tensor, returns: Tensor | None = None) -> None:
+        dtype = self.net[-1].weight.dtype
+        batch = _check_tensor("desired", x, self.input_shape, "the model's input", dtype)
+        _check_tensor("context", context, (self.context_dim,), "(batch, context_dim)", dtype, batch)
+        if returns is not None:
+            _check_tensor("returns", returns, (), "(batch,)", dtype, batch)
+
+    @torch.no_grad()
+    def fit_normalisers(self, context: Tensor, desired: Tensor, states, returns: Tensor) -> None:
+        """Fit the context, input and return normalisers (``states`` is ignored)."""
+        self._check_inputs(context, desired, returns)
+        self.context_norm.fit(context)
+        self.desired_norm.fit(desired)
+        self.return_norm.fit(returns)
+
+    def _predict(self, context: Tensor, x: Tensor) -> Tensor:
+        flat = self.desired_norm(x).reshape(x.shape[0], -1)
+        return self.net(torch.cat([self.context_norm(context), flat], dim=1)).squeeze(-1)
+
+    def forward(self, context: Tensor, desired: Tensor) -> WorldModelOutput:
+        """Normalised ``returns`` ``(B,)``; ``states`` is ``None``."""
+        self._check_inputs(context, desired)
+        return WorldModelOutput(self._predict(context, desired), None)
+
+    def predict_return(self, context: Tensor, desired: Tensor, normalised: bool = False) -> Tensor:
+        """``R_hat`` ``(B,)`` in return units (or normalised); differentiable in the inputs."""
+        returns = self.forward(context, desired).returns
+        return returns if normalised else self.return_norm.inverse(returns)
+
+    def loss(self, batch: ModelBatch) -> ModelLoss:
+        """Smooth L1 of the normalised return (``batch.states`` ignored; state loss 0)."""
+        self._check_inputs(batch.context, batch.desired, batch.returns)
+        out = self._predict(batch.context, batch.desired)
+        return_loss = F.smooth_l1_loss(out, self.return_norm(batch.returns))
+        return ModelLoss(return_loss, return_loss, torch.zeros_like(return_loss))
+
+
+class WorldModelEnsemble(nn.Module):
+    """``K`` models of one architecture, initialised one after another (so they differ).
+
+    Every member is fitted to the same normaliser data and trained on the same batches (the
+    loss is the mean of the members' losses, so each member gets its own gradient);
+    :meth:`predict_return` is the members' mean, :meth:`predict_members` all of them
+    ``(K, B)`` (their spread is the disagreement the optional penalty uses).
+    """
+
+    def __init__(self, members: list[nn.Module]) -> None:
+        super().__init__()
+        self.members = nn.ModuleList(members)
+        self.config = members[0].config
+
+    @torch.no_grad()
+    def fit_normalisers(self, context, desired, states, returns) -> None:
+        for member in self.members:
+            member.fit_normalisers(context, desired, states, returns)
+
+    def predict_members(self, context: Tensor, desired: Tensor, normalised: bool = False) -> Tensor:
+        """Each member's ``R_hat``: ``(K, B)``."""
+        return torch.stack([m.predict_return(context, desired, normalised) for m in self.members])
+
+    def predict_return(self, context: Tensor, desired: Tensor, normalised: bool = False) -> Tensor:
+        """The members' mean ``R_hat`` ``(B,)``."""
+        return self.predict_members(context, desired, normalised).mean(0)
+
+    def forward(self, context: Tensor, desired: Tensor) -> WorldModelOutput:
+        """The members' mean normalised return; ``states`` is the mean too (or ``None``)."""
+        outs = [member(context, desired) for member in self.members]
+        states = None if outs[0].states is None else torch.stack([o.states for o in outs]).mean(0)
+        return WorldModelOutput(torch.stack([o.returns for o in outs]).mean(0), states)
+
+    def loss(self, batch: ModelBatch) -> ModelLoss:
+        losses = [member.loss(batch) for member in self.members]
+        return ModelLoss(*(torch.stack(parts).mean() for parts in zip(*losses, strict=True)))
+
+
+def build_world_model(
+    context_dim: int,
+    horizon: int,
+    desired_dim: int,
+    weight_dim: int,
+    state_dim: int,
+    config: WorldModelConfig,
+) -> nn.Module:
+    """The world model ``config`` asks for: a :class:`WorldModel`, an :class:`MLPReturnModel`
+    (input ``tau`` ``(B, T, desired_dim)`` or ``w`` ``(B, weight_dim)``), or for
+    ``ensemble_size > 1`` a :class:`WorldModelEnsemble` of them. With ``ensemble_size = 1``
+    the model itself is returned (not a one-member ensemble), so its parameters and state
+    dict are those of a plain model."""
+
+    def member() -> nn.Module:
+        if config.architecture == "transformer":
+            return WorldModel(context_dim, horizon, desired_dim, state_dim, config)
+        if config.architecture == "mlp-trajectory":
+            return MLPReturnModel(context_dim, (horizon, desired_dim), config)
+        return MLPReturnModel(context_dim, (weight_dim,), config)
+
+    if config.ensemble_size == 1:
+        return member()
+    return WorldModelEnsemble([member() for _ in range(config.ensemble_size)])
+
+
+@contextlib.contextmanager
+def evaluating(model: nn.Module) -> Iterator[nn.Module]:
+    """``model.eval()`` inside the block (dropout off), its previous mode restored after."""
+    was_training = model.training
+    model.eval()
+    try:
+        yield model
+    finally:
+        model.train(was_training)
+
+
+def _check_tensor(
+    name: str,
+    x: Tensor,
+    dims: tuple[int, ...],
+    labels: str,
+    dtype: torch.dtype,
+    batch: int | None = None,
+) -> int:
+    """Raise unless ``x`` is a finite ``dtype`` tensor of shape ``(B, *dims)`` (``B == batch``
+    when given); returns ``B``."""
+    expected = "(" + ", ".join(["B", *map(str, dims)]) + (",)" if not dims else ")")
+    if not isinstance(x, Tensor):
+        raise TypeError(f"{name} must be a torch.Tensor of shape {expected}, got {type(x)}")
+    if (
+        x.dim() != 1 + len(dims)
+        or tuple(x.shape[1:]) != dims
+        or (batch is not None and x.shape[0] != batch)
+    ):
+        same_batch = "" if batch is None else f" with B = {batch}"
+        raise ValueError(
+            f"{name} must have shape {expected} = {labels}{same_batch}, got {tuple(x.shape)}"
+        )
+    if x.dtype != dtype:
+        raise TypeError(f"{name} must have dtype {dtype} (the model's), got {x.dtype}")
+    if not torch.isfinite(x).all():
+        raise ValueError(f"{name} contains NaN or inf")
+    return x.shape[0]
+
+
 def fit_step(
-    model: WorldModel, optimizer: torch.optim.Optimizer, batch: ModelBatch
+    model: nn.Module, optimizer: torch.optim.Optimizer, batch: ModelBatch
 ) -> dict[str, float]:
     """One model update: zero grads, :meth:`WorldModel.loss`, backward, optional clip, step.
 
