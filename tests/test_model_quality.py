@@ -1,0 +1,168 @@
+"""The world model's held-out return quality: the pure metrics and their logging in a run."""
+
+import csv
+import math
+
+import gymnasium
+import numpy as np
+import pytest
+import torch
+
+from et_agent import metrics
+from et_agent.agent import EpisodeTransformer
+from et_agent.config import preset
+from et_agent.loop import Collector, EpisodeRecorder
+from et_agent.policy import NumpyPolicy, PolicyConfig
+from et_agent.train import train
+from et_agent.world_model import WorldModelConfig
+
+pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
+
+REACHER = "ET/Reacher5d-sparse-episodic-v0"
+
+
+def tiny(**overrides):
+    values = dict(
+        env_steps=200 * 30,
+        n_seed=12,
+        n_pretrain=3,
+        n_updates=2,
+        batch_size=8,
+        eval_every=2,
+        eval_episodes=3,
+        model=WorldModelConfig(
+            d_model=16, n_blocks=1, n_heads=2, dim_feedforward=32, time_patch=10
+        ),
+        threads=1,
+        policy=PolicyConfig(hidden_sizes=(16,)),
+    )
+    values.update(overrides)
+    return preset(REACHER, **values)
+
+
+# ------------------------------------------------------------------ pure metrics
+
+
+def test_metrics_equal_a_hand_computation():
+    predicted = [1.0, 2.0, 4.0, 3.0]
+    actual = [1.0, 3.0, 2.0, 6.0]
+    # mean R = 3; SS_tot = 4 + 0 + 1 + 9 = 14; residuals 0, -1, 2, -3 -> SS_res = 14
+    assert metrics.r2(predicted, actual) == pytest.approx(0.0)
+    assert metrics.mae(predicted, actual) == pytest.approx(6 / 4)
+    assert metrics.gap(predicted, actual) == pytest.approx(-2 / 4)
+    # ranks: predicted 0 1 3 2, actual 0 2 1 3 -> d = 0 -1 2 -1, sum d^2 = 6
+    assert metrics.spearman(predicted, actual) == pytest.approx(1 - 6 * 6 / (4 * 15))
+
+
+def test_r2_is_one_for_perfect_and_negative_for_worse_than_the_mean():
+    actual = np.array([-3.0, 1.0, 5.0])
+    assert metrics.r2(actual, actual) == 1.0
+    assert metrics.r2(actual + 10.0, actual) < 0.0  # right order, wrong offset
+    assert metrics.spearman(actual + 10.0, actual) == pytest.approx(1.0)
+
+
+def test_spearman_gives_ties_their_average_rank():
+    # ranks: predicted (0.5, 0.5, 2), actual (0, 1, 2); Pearson of the ranks
+    a, b = np.array([0.5, 0.5, 2.0]), np.array([0.0, 1.0, 2.0])
+    expected = np.corrcoef(a, b)[0, 1]
+    assert metrics.spearman([7.0, 7.0, 9.0], [1.0, 2.0, 3.0]) == pytest.approx(expected)
+
+
+@pytest.mark.parametrize(
+    "predicted, actual",
+    [([], []), ([1.0], [2.0]), ([1.0, 2.0], [3.0, 3.0])],
+    ids=["empty", "one-episode", "constant-returns"],
+)
+def test_correlations_are_nan_where_undefined(predicted, actual):
+    assert math.isnan(metrics.r2(predicted, actual))
+    assert math.isnan(metrics.spearman(predicted, actual))
+
+
+def test_errors_need_one_episode_and_matching_lengths():
+    assert math.isnan(metrics.mae([], [])) and math.isnan(metrics.gap([], []))
+    assert metrics.mae([1.0], [3.0]) == 2.0
+    assert math.isnan(metrics.spearman([2.0, 2.0], [1.0, 3.0]))  # constant predictions
+    with pytest.raises(ValueError, match="same length"):
+        metrics.r2([1.0, 2.0], [1.0])
+
+
+# ------------------------------------------------------------------ in the agent
+
+
+def agent_after_start(**overrides):
+    config = tiny(**overrides)
+    torch.set_num_threads(1)
+    env = gymnasium.make(config.task)
+    agent = EpisodeTransformer(config, env, capacity=40)
+    collector = Collector(env, seed=config.seed)
+    agent.start(collector)
+    return agent, collector
+
+
+def test_quality_uses_the_predictions_made_before_training(monkeypatch):
+    agent, collector = agent_after_start()
+    assert all(math.isnan(v) for v in agent.model_quality().values())  # seed episodes unscored
+    episodes = []
+    collect = collector.collect
+
+    def recording_collect(*args, **kwargs):
+        episodes.append(collect(*args, **kwargs))
+        return episodes[-1]
+
+    monkeypatch.setattr(collector, "collect", recording_collect)
+    for _ in range(4):
+        agent.train_iteration(collector)  # collects one episode, then trains on it
+    real = np.concatenate([e.returns for e in episodes])
+    after = torch.cat([agent.predict_returns(e) for e in episodes]).numpy()
+    quality = agent.model_quality()
+    assert quality["model_return_mae"] != pytest.approx(metrics.mae(after, real))
+    # recompute the held-out predictions by replaying the run up to each collection
+    replay, replay_collector = agent_after_start()
+    held_out = []
+    for episode in episodes:
+        held_out.append(replay.predict_returns(episode).numpy())
+        replay.train_iteration(replay_collector)
+    held_out = np.concatenate(held_out)
+    expected = metrics.return_prediction_quality(held_out, real)
+    for key, value in expected.items():
+        assert quality[key] == pytest.approx(value, rel=1e-6), key
+    assert math.isnan(quality["model_gap"])  # no evaluation episodes given
+    assert all(math.isnan(v) for v in agent.model_quality().values())  # cleared
+
+
+def test_gap_is_the_mean_over_prediction_on_evaluation_episodes():
+    agent, _ = agent_after_start()
+    recorder = EpisodeRecorder(gymnasium.make(REACHER))
+    mean = NumpyPolicy(lambda context: agent.act(context, deterministic=True))
+    returns = []
+    for seed in range(3):
+        context, _ = recorder.reset(seed=seed)
+        returns.append(recorder.step(mean(context))[1])
+    episodes = recorder.take()
+    assert len(recorder.take().returns) == 0
+    np.testing.assert_array_equal(episodes.returns, returns)
+    predicted = agent.predict_returns(episodes).numpy()
+    gap = agent.model_quality(episodes)["model_gap"]
+    assert gap == pytest.approx(float(np.mean(predicted - np.array(returns))), rel=1e-6)
+
+
+def test_pending_predictions_survive_a_checkpoint():
+    agent, collector = agent_after_start()
+    agent.train_iteration(collector)
+    agent.train_iteration(collector)
+    state = agent.state_dict()
+    restored, _ = agent_after_start(seed=5)
+    restored.load_state_dict(state)
+    assert restored.model_quality() == pytest.approx(agent.model_quality(), nan_ok=True)
+
+
+def test_et_train_logs_the_quality_columns(tmp_path):
+    train(tiny(env_steps=200 * 18), tmp_path, progress=False)
+    with (tmp_path / "progress.csv").open() as file:
+        rows = list(csv.DictReader(file))
+    assert len(rows) == 4  # before the seed phase, after iterations 2, 4 and 6
+    assert set(metrics.QUALITY_COLUMNS) <= set(rows[0])
+    assert all(math.isnan(float(rows[0][c])) for c in metrics.QUALITY_COLUMNS)  # no model yet
+    for row in rows[1:]:  # two episodes per row: every metric defined
+        assert all(math.isfinite(float(row[c])) for c in metrics.QUALITY_COLUMNS), row
+        assert -1.0 <= float(row["model_return_spearman"]) <= 1.0
