@@ -91,5 +91,9 @@ def test_the_et_adapter_runs_the_trainer(tmp_path):
             "eval_success",
             "eval_unstable",
             "eval_distance",
+            "model_return_r2",
+            "model_return_spearman",
+            "model_return_mae",
+            "model_gap",
         ]
     assert json.loads((run_dir / "config.json").read_text())["method"]["n_seed"] == 4
