@@ -37,7 +37,6 @@ from et_agent.movement import TorchProMP
 from et_agent.policy import EMAPolicy, GaussianPolicy, NumpyPolicy
 from et_agent.world_model import (
     ModelBatch,
-    WorldModelEnsemble,
     build_world_model,
     evaluating,
     fit_step,
@@ -235,7 +234,7 @@ class EpisodeTransformer:
         normalised = config.policy_return_units == "normalised"
 
         def predict(context: Tensor, desired: Tensor) -> Tensor:
-            if config.ensemble_penalty > 0 and isinstance(self.model, WorldModelEnsemble):
+            if config.ensemble_penalty > 0:  # the config ensures an ensemble
                 members = self.model.predict_members(context, desired, normalised)
                 return members.mean(0) - config.ensemble_penalty * members.std(0)
             return self.model.predict_return(context, desired, normalised=normalised)

@@ -552,7 +552,8 @@ def _check_tensor(
 def fit_step(
     model: nn.Module, optimizer: torch.optim.Optimizer, batch: ModelBatch
 ) -> dict[str, float]:
-    """One model update: zero grads, :meth:`WorldModel.loss`, backward, optional clip, step.
+    """One update of a model of :func:`build_world_model`: zero grads, its ``loss``,
+    backward, optional clip, step.
 
     Zeroing first also discards any gradient a policy update left in the model's parameters.
     Returns ``loss``, ``return_loss``, ``state_loss`` and ``grad_norm`` (before clipping;
