@@ -4,4 +4,27 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+import pytest  # noqa: E402
+
 import et_envs  # noqa: E402,F401 - registers the ids
+
+
+@pytest.fixture
+def started_agent():
+    """``started_agent(config) -> (agent, collector)``: an ``EpisodeTransformer`` on
+    ``config.task`` after its seed phase (one torch thread, a buffer of 40 episodes)."""
+    import gymnasium
+    import torch
+
+    from et_agent.agent import EpisodeTransformer
+    from et_agent.loop import Collector
+
+    def start(config, capacity=40):
+        torch.set_num_threads(1)
+        env = gymnasium.make(config.task)
+        agent = EpisodeTransformer(config, env, capacity=capacity)
+        collector = Collector(env, seed=config.seed)
+        agent.start(collector)
+        return agent, collector
+
+    return start

@@ -2,14 +2,11 @@
 
 import dataclasses
 
-import gymnasium
 import pytest
 import torch
 
-from et_agent.agent import EpisodeTransformer
 from et_agent.buffer import EpisodeBuffer, recency_weights
 from et_agent.config import ConfigError, TrainConfig, preset
-from et_agent.loop import Collector
 from et_agent.policy import EMAPolicy, GaussianPolicy, PolicyConfig
 from et_agent.world_model import (
     MLPReturnModel,
@@ -29,26 +26,25 @@ SMALL = WorldModelConfig(d_model=16, n_blocks=1, n_heads=2, dim_feedforward=32, 
 B, D_C, T, D_S, D_W, D_E = 6, 3, 20, 4, 10, 5
 
 
-def agent_after_start(model=SMALL, **overrides):
-    config = preset(
-        REACHER,
-        **{
-            "n_seed": 12,
-            "n_pretrain": 2,
-            "n_updates": 2,
-            "batch_size": 8,
-            "threads": 1,
-            "model": model,
-            "policy": PolicyConfig(hidden_sizes=(16,)),
-            **overrides,
-        },
-    )
-    torch.set_num_threads(1)
-    env = gymnasium.make(config.task)
-    agent = EpisodeTransformer(config, env, capacity=40)
-    collector = Collector(env, seed=config.seed)
-    agent.start(collector)
-    return agent, collector
+@pytest.fixture
+def agent_after_start(started_agent):
+    def start(model=SMALL, **overrides):
+        config = preset(
+            REACHER,
+            **{
+                "n_seed": 12,
+                "n_pretrain": 2,
+                "n_updates": 2,
+                "batch_size": 8,
+                "threads": 1,
+                "model": model,
+                "policy": PolicyConfig(hidden_sizes=(16,)),
+                **overrides,
+            },
+        )
+        return started_agent(config)
+
+    return start
 
 
 def batch(generator_seed=0, desired_shape=(T, D_S)):
@@ -99,7 +95,7 @@ def test_bad_model_options_are_refused(field, value):
 # ------------------------------------------------------------------ policy loss units
 
 
-def test_paper_units_score_imagined_returns_in_return_units():
+def test_paper_units_score_imagined_returns_in_return_units(agent_after_start):
     """Same start, same batch: the logged predicted return of the policy update is R_hat in
     the model's normalised units, or that value de-normalised with ``policy_return_units``."""
     normalised, _ = agent_after_start()
@@ -133,7 +129,7 @@ def test_covariance_ema_rate_is_separate_from_the_mean_rate():
         EMAPolicy(policy, cov_decay=2.0)
 
 
-def test_agent_builds_its_old_policy_with_the_covariance_rate():
+def test_agent_builds_its_old_policy_with_the_covariance_rate(agent_after_start):
     agent, _ = agent_after_start(ema_decay_cov=0.5)
     assert agent.old_policy.cov_decay == 0.5 and agent.old_policy.decay == 0.995
 
@@ -158,7 +154,7 @@ def test_recency_sampling_draws_mostly_the_newest_episodes():
     assert 0.1 < (uniform >= 80).float().mean() < 0.3
 
 
-def test_normalisers_are_refitted_every_n_iterations():
+def test_normalisers_are_refitted_every_n_iterations(agent_after_start):
     agent, collector = agent_after_start(refit_normalisers_every=2)
     fitted = agent.model.return_norm.mean.clone()
     torch.testing.assert_close(fitted, agent.buffer.all().returns.mean())
@@ -172,7 +168,7 @@ def test_normalisers_are_refitted_every_n_iterations():
 # ------------------------------------------------------------------ regularisation
 
 
-def test_weight_decay_trains_the_model_with_adamw():
+def test_weight_decay_trains_the_model_with_adamw(agent_after_start):
     agent, _ = agent_after_start(model_weight_decay=0.01)
     assert isinstance(agent.model_optimizer, torch.optim.AdamW)
     assert agent.model_optimizer.param_groups[0]["weight_decay"] == 0.01
@@ -195,7 +191,9 @@ def test_dropout_is_on_in_training_and_off_in_evaluation(architecture):
     assert model.training  # restored
 
 
-def test_the_policy_update_and_the_quality_scores_use_the_model_in_eval_mode(monkeypatch):
+def test_the_policy_update_and_the_quality_scores_use_the_model_in_eval_mode(
+    monkeypatch, agent_after_start
+):
     agent, collector = agent_after_start(model=dataclasses.replace(SMALL, dropout=0.3))
     modes = []
     predict = agent.model.predict_return
@@ -231,7 +229,7 @@ def test_ensemble_members_differ_and_the_prediction_is_their_mean():
     assert all(p.grad is not None for m in model.members for p in m.parameters())
 
 
-def test_the_disagreement_penalty_lowers_the_policy_objective():
+def test_the_disagreement_penalty_lowers_the_policy_objective(agent_after_start):
     model = dataclasses.replace(SMALL, ensemble_size=2)
     plain, _ = agent_after_start(model=model)
     pessimistic, _ = agent_after_start(model=model, ensemble_penalty=1.0)
@@ -267,7 +265,7 @@ def test_mlp_models_have_the_world_model_interface(architecture, input_shape):
 
 
 @pytest.mark.parametrize("architecture", ["mlp-trajectory", "mlp-weights"])
-def test_the_agent_learns_with_an_mlp_world_model(architecture):
+def test_the_agent_learns_with_an_mlp_world_model(architecture, agent_after_start):
     model = dataclasses.replace(SMALL, architecture=architecture, mlp_hidden=(32,))
     agent, collector = agent_after_start(model=model)
     before = [p.clone() for p in agent.policy.parameters()]

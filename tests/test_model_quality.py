@@ -9,9 +9,8 @@ import pytest
 import torch
 
 from et_agent import metrics
-from et_agent.agent import EpisodeTransformer
 from et_agent.config import preset
-from et_agent.loop import Collector, EpisodeRecorder
+from et_agent.loop import EpisodeRecorder
 from et_agent.policy import NumpyPolicy, PolicyConfig
 from et_agent.train import train
 from et_agent.world_model import WorldModelConfig
@@ -89,17 +88,12 @@ def test_errors_need_one_episode_and_matching_lengths():
 # ------------------------------------------------------------------ in the agent
 
 
-def agent_after_start(**overrides):
-    config = tiny(**overrides)
-    torch.set_num_threads(1)
-    env = gymnasium.make(config.task)
-    agent = EpisodeTransformer(config, env, capacity=40)
-    collector = Collector(env, seed=config.seed)
-    agent.start(collector)
-    return agent, collector
+@pytest.fixture
+def agent_after_start(started_agent):
+    return lambda **overrides: started_agent(tiny(**overrides))
 
 
-def test_quality_uses_the_predictions_made_before_training(monkeypatch):
+def test_quality_uses_the_predictions_made_before_training(monkeypatch, agent_after_start):
     agent, collector = agent_after_start()
     assert all(math.isnan(v) for v in agent.model_quality().values())  # seed episodes unscored
     episodes = []
@@ -130,7 +124,7 @@ def test_quality_uses_the_predictions_made_before_training(monkeypatch):
     assert all(math.isnan(v) for v in agent.model_quality().values())  # cleared
 
 
-def test_gap_is_the_mean_over_prediction_on_evaluation_episodes():
+def test_gap_is_the_mean_over_prediction_on_evaluation_episodes(agent_after_start):
     agent, _ = agent_after_start()
     recorder = EpisodeRecorder(gymnasium.make(REACHER))
     mean = NumpyPolicy(lambda context: agent.act(context, deterministic=True))
@@ -146,7 +140,7 @@ def test_gap_is_the_mean_over_prediction_on_evaluation_episodes():
     assert gap == pytest.approx(float(np.mean(predicted - np.array(returns))), rel=1e-6)
 
 
-def test_pending_predictions_survive_a_checkpoint():
+def test_pending_predictions_survive_a_checkpoint(agent_after_start):
     agent, collector = agent_after_start()
     agent.train_iteration(collector)
     agent.train_iteration(collector)
