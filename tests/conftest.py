@@ -18,3 +18,23 @@ def one_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(threads)
+
+
+@pytest.fixture
+def started_agent():
+    """``started_agent(config) -> (agent, collector)``: an ``EpisodeTransformer`` on
+    ``config.task`` after its seed phase (one torch thread, a buffer of 40 episodes)."""
+    import gymnasium
+
+    from et_agent.agent import EpisodeTransformer
+    from et_agent.loop import Collector
+
+    def start(config, capacity=40):
+        torch.set_num_threads(1)
+        env = gymnasium.make(config.task)
+        agent = EpisodeTransformer(config, env, capacity=capacity)
+        collector = Collector(env, seed=config.seed)
+        agent.start(collector)
+        return agent, collector
+
+    return start

@@ -29,13 +29,16 @@ from et_agent.gaussian import Gaussian
 from et_agent.trust_region import TrustRegionConfig, project, projection_stats, trust_region_loss
 
 ReturnPredictor = Callable[[Tensor, Tensor], Tensor]
+#: ``(weights (B, d), q0 (B, dof), qd0 (B, dof)) -> model input``: the torch movement
+#: primitive, or any encoding a world model reads (the MP weights for ``"mlp-weights"``).
+Encoder = Callable[[Tensor, Tensor, Tensor], Tensor]
 
 
 def policy_loss(
     policy: Callable[[Tensor], Gaussian],
     old_policy: Callable[[Tensor], Gaussian] | None,
     predict_return: ReturnPredictor,
-    primitive: Callable[[Tensor, Tensor, Tensor], Tensor],
+    encode: Encoder,
     context: Tensor,
     q0: Tensor,
     qd0: Tensor,
@@ -51,8 +54,10 @@ def policy_loss(
         policy: ``context -> Gaussian`` over MP weights (the one being trained).
         old_policy: the EMA old policy; required with a trust region, ignored without.
         predict_return: differentiable return predictor (see the module docstring).
-        primitive: the task's torch movement primitive, ``(w, q0, qd0) -> (B, T, 2 dof)``
-            (``et_agent.movement.torch_primitive``).
+        encode: the model input of sampled weights, ``(w, q0, qd0) ->`` the desired
+            trajectory ``(B, T, 2 dof)`` of the task's torch movement primitive
+            (``et_agent.movement.torch_primitive``), or another :data:`Encoder` whose output
+            ``predict_return`` takes in its place (the weights for ``"mlp-weights"``).
         context: ``(B, d_c)``; q0, qd0: ``(B, dof)`` start positions and velocities for those
             contexts.
         update: ``"backprop"`` or ``"reinforce"``.
@@ -71,7 +76,7 @@ def policy_loss(
         if update != "backprop":
             raise ValueError(f"policy_loss: update {update!r} needs a trust region")
         weights = dist.rsample(generator=generator)
-        predicted = predict_return(context, primitive(weights, q0, qd0))
+        predicted = predict_return(context, encode(weights, q0, qd0))
         loss = -predicted.mean() - entropy_bonus * dist.entropy().mean()
         stats["predicted_return"] = predicted.mean().item()
         return loss, stats
@@ -83,12 +88,12 @@ def policy_loss(
     tr_loss = trust_region_loss(dist, projected, trust_region)
     if update == "backprop":
         weights = projected.rsample(generator=generator)
-        predicted = predict_return(context, primitive(weights, q0, qd0))
+        predicted = predict_return(context, encode(weights, q0, qd0))
         objective = -predicted.mean()
     elif update == "reinforce":
         with torch.no_grad():
             weights = projected.rsample(generator=generator)
-            predicted = predict_return(context, primitive(weights, q0, qd0))
+            predicted = predict_return(context, encode(weights, q0, qd0))
             advantage = (predicted - predicted.mean()) / (predicted.std() + 1e-8)
         objective = -(projected.log_prob(weights) * advantage).mean()
     else:
