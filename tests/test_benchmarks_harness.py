@@ -49,7 +49,7 @@ def test_unknown_names_list_the_valid_ones():
 
 
 def test_tasks_map_episodic_and_step_ids():
-    assert set(METHODS) == {"bb-trpl", "bb-ppo", "ppo", "sac", "et"}
+    assert set(METHODS) == {"bb-trpl", "bb-ppo", "ppo", "sac", "et", "et-paper"}
     reacher = get_task("Reacher5d-sparse")
     assert reacher.episodic_id == "ET/Reacher5d-sparse-episodic-v0"
     assert reacher.step_id == reacher.step_train_id == "ET/Reacher5d-sparse-v0"

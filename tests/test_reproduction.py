@@ -5,7 +5,9 @@ for BoxPush main at 7feab47 (the same agent code, after BoxPush's reference dyna
 708ce76 changed the env's numbers), with the runs below (``torch.set_num_threads(1)``,
 CPU, torch 2.13.0) and are stored here as literals: the first study's configs (Table 1 preset
 for ``et``, the BB-TRPL defaults for ``bb-trpl``) on short budgets, through the harness's
-``Method.run``; the bb-trpl Reacher5d-sparse run is the study's own first two rows
+``Method.run``. The ``et`` default has since become a smaller world model; these tests pin the
+first study's config explicitly: the ``paper`` preset (method ``et-paper``) with its time patch
+k = 5 (:data:`FIRST_STUDY_MODEL`); the bb-trpl Reacher5d-sparse run is the study's own first two rows
 (benchmarks/results/2026-12-12-first-study/Reacher5d-sparse/bb-trpl/seed0/progress.csv).
 
 The one intended change: the policy update now takes the model's normalised return directly
@@ -28,8 +30,12 @@ from benchmarks.runner import resolve_run
 from benchmarks.spec import RunSpec
 from et_agent.config import preset
 from et_agent.train import train
+from et_agent.world_model import WorldModelConfig
 
 NAN = math.nan
+
+#: The world model of the first study's ``et`` runs: Table 1 with the time patch k = 5.
+FIRST_STUDY_MODEL = {"time_patch": 5}
 
 ET_REACHER = (
     ("env_steps", "eval_return", "eval_success", "eval_unstable", "eval_distance"),
@@ -298,25 +304,37 @@ ET_TRAIN_REACHER_DENSE = (
 SPECS = {
     "et-reacher": (
         RunSpec(
-            method="et",
+            method="et-paper",
             task="Reacher5d-sparse",
             seed=0,
             env_steps=2400,
             eval_every=400,
             eval_episodes=2,
-            overrides=(("n_seed", 6), ("n_pretrain", 3), ("n_updates", 2), ("batch_size", 16)),
+            overrides=(
+                ("n_seed", 6),
+                ("n_pretrain", 3),
+                ("n_updates", 2),
+                ("batch_size", 16),
+                ("model", FIRST_STUDY_MODEL),
+            ),
         ),
         ET_REACHER,
     ),
     "et-boxpush": (
         RunSpec(
-            method="et",
+            method="et-paper",
             task="BoxPush-sparse",
             seed=1,
             env_steps=1000,
             eval_every=200,
             eval_episodes=2,
-            overrides=(("n_seed", 4), ("n_pretrain", 2), ("n_updates", 2), ("batch_size", 8)),
+            overrides=(
+                ("n_seed", 4),
+                ("n_pretrain", 2),
+                ("n_updates", 2),
+                ("batch_size", 8),
+                ("model", FIRST_STUDY_MODEL),
+            ),
         ),
         ET_BOXPUSH,
     ),
@@ -387,6 +405,8 @@ def test_harness_rows_equal_those_before_the_split(case, tmp_path, one_thread):
 def test_et_train_rows_equal_those_before_the_split(tmp_path, one_thread):
     config = preset(
         "ET/Reacher5d-dense-episodic-v0",
+        "paper",
+        model=WorldModelConfig(**FIRST_STUDY_MODEL),
         seed=3,
         env_steps=2400,
         n_seed=6,

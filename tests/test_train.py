@@ -48,25 +48,79 @@ def tiny(task=REACHER, **overrides):
 # ------------------------------------------------------------------ configuration
 
 
-@pytest.mark.parametrize(
-    "task, beta, mean_bound, cov_bound, policy_lr",
-    [
-        ("ET/Reacher5d-dense-episodic-v0", 10.0, 0.05, 5e-4, 1e-4),
-        ("ET/BoxPush-sparse-episodic-v0", 25.0, 0.005, 5e-5, 1e-4),
-        ("ET/HopperJump-nonmarkov-episodic-v0", 25.0, 0.005, 5e-5, 5e-5),
-    ],
-)
-def test_presets_reproduce_table_1(task, beta, mean_bound, cov_bound, policy_lr):
-    config = preset(task)
-    assert (config.batch_size, config.n_seed, config.n_pretrain) == (64, 500, 1000)
-    assert (config.n_collect, config.n_updates, config.ema_decay) == (1, 5, 0.995)
-    assert config.trust_region.loss_weight == beta
-    assert config.trust_region.mean_bound == mean_bound
-    assert config.trust_region.cov_bound == cov_bound
-    assert config.model_lr == 1e-4 and config.policy_lr == policy_lr
-    assert (config.model.d_model, config.model.n_blocks, config.model.n_heads) == (128, 4, 4)
-    assert config.model.activation == "relu"
-    assert config.policy.hidden_sizes == (128, 128, 128) and config.policy.init_std == 1.0
+TABLE_1 = {  # the paper's Table 1, per task: (beta, eps_mu, eps_Sigma, policy lr)
+    "ET/Reacher5d-dense-episodic-v0": (10.0, 0.05, 5e-4, 1e-4),
+    "ET/BoxPush-sparse-episodic-v0": (25.0, 0.005, 5e-5, 1e-4),
+    "ET/HopperJump-nonmarkov-episodic-v0": (25.0, 0.005, 5e-5, 5e-5),
+}
+
+
+@pytest.mark.parametrize("task", sorted(TABLE_1))
+def test_the_paper_preset_is_table_1_field_by_field(task):
+    beta, mean_bound, cov_bound, policy_lr = TABLE_1[task]
+    config = preset(task, "paper")
+    expected = TrainConfig(
+        task=task,
+        batch_size=64,
+        n_seed=500,
+        n_pretrain=1000,
+        n_collect=1,
+        n_updates=5,
+        ema_decay=0.995,
+        model_lr=1e-4,
+        policy_lr=policy_lr,
+        trust_region=TrustRegionConfig(
+            projection="kl", mean_bound=mean_bound, cov_bound=cov_bound, loss_weight=beta
+        ),
+        policy=PolicyConfig(hidden_sizes=(128, 128, 128), init_std=1.0),
+        model=WorldModelConfig(
+            d_model=128,
+            n_blocks=4,
+            n_heads=4,
+            dim_feedforward=512,  # not in Table 1: 4 * d_model (Vaswani et al.)
+            activation="relu",
+            time_patch=1,
+            max_grad_norm=None,
+        ),
+    )
+    assert config == expected
+    assert config.update == "trust-region-backprop"
+
+
+@pytest.mark.parametrize("task", sorted(TABLE_1))
+def test_the_default_preset_differs_from_table_1_only_in_the_world_model(task):
+    default, paper = preset(task), preset(task, "paper")
+    assert preset(task, "default") == default
+    assert dataclasses.replace(default, model=paper.model, model_lr=paper.model_lr) == paper
+    assert default.model_lr == 1e-3
+    assert default.model == WorldModelConfig(
+        d_model=64, n_blocks=2, n_heads=4, dim_feedforward=256, time_patch=10, max_grad_norm=1.0
+    )
+
+
+def test_an_unknown_preset_is_refused_with_the_valid_names():
+    with pytest.raises(ValueError, match="default, paper"):
+        preset(REACHER, "fast")
+
+
+def test_et_train_preset_flag_starts_from_that_preset(tmp_path, monkeypatch):
+    seen = {}
+
+    def fake_train(config, out, **kwargs):
+        seen["config"] = config
+        raise SystemExit(0)
+
+    monkeypatch.setattr("et_agent.train.train", fake_train)
+    for flags, expected in (
+        ([], preset(REACHER)),
+        (["--preset", "paper"], preset(REACHER, "paper")),
+    ):
+        with pytest.raises(SystemExit):
+            train_main(["--task", REACHER, "--out", str(tmp_path), *flags])
+        assert seen.pop("config") == expected
+    with pytest.raises(SystemExit) as error:
+        train_main(["--preset", "fast", "--out", str(tmp_path)])
+    assert error.value.code == 2
 
 
 def test_unknown_task_lists_the_valid_ids():

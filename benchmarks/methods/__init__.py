@@ -1,14 +1,15 @@
 """The registry of benchmarked methods: name -> :class:`benchmarks.spec.Method`.
 
-=========== ================================================================================
-name        method
-=========== ================================================================================
-``bb-trpl`` black-box RL with trust-region projection layers on the episodic id (et_agent)
-``bb-ppo``  SB3 PPO on the episodic id (one step = one episode)
-``ppo``     SB3 PPO on the step id
-``sac``     SB3 SAC on the step id
-``et``      the Episode Transformer (``et_agent.train``)
-=========== ================================================================================
+============ ================================================================================
+name         method
+============ ================================================================================
+``bb-trpl``  black-box RL with trust-region projection layers on the episodic id (et_agent)
+``bb-ppo``   SB3 PPO on the episodic id (one step = one episode)
+``ppo``      SB3 PPO on the step id
+``sac``      SB3 SAC on the step id
+``et``       the Episode Transformer (``et_agent.train``), default preset
+``et-paper`` the Episode Transformer, the paper's Table 1 exactly (``et-train --preset paper``)
+============ ================================================================================
 """
 
 from __future__ import annotations
@@ -18,7 +19,14 @@ from benchmarks.spec import Method
 
 METHODS: dict[str, Method] = {
     method.name: method
-    for method in (bb_trpl.METHOD, sb3.BB_PPO, sb3.PPO_METHOD, sb3.SAC_METHOD, et.METHOD)
+    for method in (
+        bb_trpl.METHOD,
+        sb3.BB_PPO,
+        sb3.PPO_METHOD,
+        sb3.SAC_METHOD,
+        et.METHOD,
+        et.PAPER_METHOD,
+    )
 }
 
 

@@ -1,8 +1,12 @@
-"""``et``: the Episode Transformer (:class:`et_agent.agent.EpisodeTransformer`) in the harness.
+"""``et`` and ``et-paper``: the Episode Transformer (:class:`et_agent.agent.EpisodeTransformer`)
+in the harness.
 
-The run builds the agent and collector exactly as ``et-train`` does
-(``et_agent.train.build``) with ``config = et_agent.config.preset(episodic_id)`` updated by the
-run's seed, budget, evaluation settings and overrides, and drives them with
+``et`` is ``et-train``'s default preset, ``et-paper`` its ``--preset paper`` (the paper's Table 1
+exactly; ``et_agent.config.preset``); they are two methods so that their runs have their own
+result folders (``<task>/et-paper/seed<k>``). The run builds the agent and collector exactly
+as ``et-train`` does (``et_agent.train.build``) with
+``config = et_agent.config.preset(episodic_id, preset)`` updated by the run's seed, budget,
+evaluation settings and overrides, and drives them with
 :class:`et_agent.loop.Loop`. Evaluations, ``progress.csv`` and checkpoints go through the
 harness's :class:`~benchmarks.recorder.Recorder`, like every other method, at the trainer's own
 schedule: after every ``eval_every`` iterations and after the last one (the evaluation is the
@@ -20,6 +24,7 @@ Set by the harness: ``seed``, ``env_steps``, ``eval_episodes``, ``eval_every`` (
 from __future__ import annotations
 
 import dataclasses
+import functools
 from pathlib import Path
 from typing import Any
 
@@ -39,12 +44,12 @@ AGENT_FILE = "agent.pt"
 _SET_BY_HARNESS = ("task", "seed", "env_steps", "eval_episodes")
 
 
-def config(spec: RunSpec) -> et_config.TrainConfig:
-    """The trainer's config for ``spec`` (module docstring)."""
+def config(spec: RunSpec, preset_name: et_config.Preset = "default") -> et_config.TrainConfig:
+    """The trainer's config for ``spec`` from the preset ``preset_name`` (module docstring)."""
     task = get_task(spec.task)
-    preset = et_config.preset(task.episodic_id)
+    preset = et_config.preset(task.episodic_id, preset_name)
     tunable = [f.name for f in dataclasses.fields(preset) if f.name not in _SET_BY_HARNESS]
-    overrides = checked_overrides("et", dict(spec.overrides), tunable)
+    overrides = checked_overrides(spec.method, dict(spec.overrides), tunable)
     n_collect = overrides.get("n_collect", preset.n_collect)
     harness = dict(
         seed=spec.seed,
@@ -56,13 +61,13 @@ def config(spec: RunSpec) -> et_config.TrainConfig:
     return et_config.with_overrides(preset, {**harness, **overrides})
 
 
-def resolve(spec: RunSpec) -> dict[str, Any]:
-    return dataclasses.asdict(config(spec))
+def resolve(spec: RunSpec, preset_name: et_config.Preset = "default") -> dict[str, Any]:
+    return dataclasses.asdict(config(spec, preset_name))
 
 
-def run(run: Run) -> None:
+def run(run: Run, preset_name: et_config.Preset = "default") -> None:
     spec = run.spec
-    run_config = config(spec)
+    run_config = config(spec, preset_name)
     torch.set_num_threads(run_config.threads)
     loop, n_iterations = build(run_config)
     evaluator = Evaluator(run.task, spec.eval_episodes)
@@ -92,3 +97,9 @@ def run(run: Run) -> None:
 
 
 METHOD = Method(name="et", summary="Episode Transformer (et_agent.agent)", resolve=resolve, run=run)
+PAPER_METHOD = Method(
+    name="et-paper",
+    summary="Episode Transformer, the paper's Table 1 exactly (et-train --preset paper)",
+    resolve=functools.partial(resolve, preset_name="paper"),
+    run=functools.partial(run, preset_name="paper"),
+)

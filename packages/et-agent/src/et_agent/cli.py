@@ -1,8 +1,10 @@
 """Command lines: ``et-train`` (generated from TrainConfig by tyro) and ``et-eval``.
 
 ``et-train --task ET/BoxPush-sparse-episodic-v0 --seed 1 --env-steps 200000 --out runs/box``
-starts from the task's Table 1 preset; every other config field is a flag
-(``et-train --task ... --help`` lists them with the preset's values). Errors in the options, the
+starts from the task's default preset (Table 1 with the smaller world model of
+``et_agent.config.DEFAULT_MODEL``); ``--preset paper`` starts from Table 1 exactly. Every other
+config field is a flag (``et-train --task ... [--preset paper] --help`` lists them with the
+preset's values). Errors in the options, the
 config or the run's checkpoint print one line (``et-train: error: ...``) and exit with status 2.
 """
 
@@ -19,7 +21,7 @@ from typing import Annotated, NoReturn
 import tyro
 
 from et_agent.checkpoint import CheckpointError
-from et_agent.config import ConfigError, TrainConfig, preset
+from et_agent.config import ConfigError, Preset, TrainConfig, preset
 
 DEFAULT_TASK = "ET/Reacher5d-sparse-episodic-v0"
 
@@ -29,6 +31,9 @@ class TrainArgs:
     """Train the Episode Transformer on an episodic et_envs task."""
 
     config: Annotated[TrainConfig, tyro.conf.arg(name="")]
+    preset: Preset = "default"
+    """the values the config flags start from: "default" (Table 1 with a smaller world model,
+    faster per env step) or "paper" (Table 1 exactly)"""
     out: Path = Path("runs/et")
     """run directory (config, progress.csv, checkpoint, policy, plots)"""
     resume: bool = False
@@ -43,11 +48,13 @@ class TrainArgs:
             raise ValueError(f"--stop-after must be a positive integer, got {self.stop_after!r}")
 
 
-def _task_from_argv(argv: list[str]) -> str:
+def _preset_from_argv(argv: list[str]) -> TrainConfig:
+    """The preset that ``--task`` and ``--preset`` in ``argv`` name (tyro parses the rest)."""
     parser = argparse.ArgumentParser(add_help=False)
     parser.add_argument("--task", default=DEFAULT_TASK)
+    parser.add_argument("--preset", default="default")
     known, _ = parser.parse_known_args(argv)
-    return known.task
+    return preset(known.task, known.preset)
 
 
 def fail(prog: str, error: Exception) -> NoReturn:
@@ -65,7 +72,7 @@ def train_main(argv: list[str] | None = None) -> None:
     """
     argv = sys.argv[1:] if argv is None else argv
     try:
-        default = TrainArgs(config=preset(_task_from_argv(argv)))
+        default = TrainArgs(config=_preset_from_argv(argv))
         args = tyro.cli(TrainArgs, args=argv, default=default, prog="et-train")
     except ValueError as error:  # only configs are built here
         fail("et-train", error)

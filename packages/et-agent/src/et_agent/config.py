@@ -1,8 +1,11 @@
 """Training configuration of the Episode Transformer and the per-task presets of Table 1.
 
 Every field of :class:`TrainConfig` is a CLI flag of ``et-train`` (tyro), nested ones with a dot:
-``--trust-region.mean-bound 0.01``. ``preset(task)`` returns the paper's Table 1 values for a
-task; fields the table does not fix (budget, evaluation and checkpoint cadence, time patch)
+``--trust-region.mean-bound 0.01``. ``preset(task)`` returns the project's default for a task:
+the paper's Table 1 with a smaller, faster-learning world model (:data:`DEFAULT_MODEL`,
+:data:`DEFAULT_MODEL_LR`; evidence in ``benchmarks/results/2026-12-15-et-tuning/``).
+``preset(task, "paper")`` is Table 1 exactly (time patch ``k = 1``, model learning rate 1e-4, no
+gradient clipping). Fields the table does not fix (budget, evaluation and checkpoint cadence)
 have the defaults documented below.
 """
 
@@ -22,9 +25,20 @@ from et_agent.world_model import WorldModelConfig
 Update = Literal["trust-region-backprop", "entropy-backprop", "trust-region-reinforce"]
 UPDATES: tuple[str, ...] = typing.get_args(Update)
 
-#: Default desired-trajectory steps per token; k = 1 is the paper. Chosen from the
-#: benchmarks/perf_agent.py measurement quoted in the README ("Time patching").
-DEFAULT_TIME_PATCH = 5
+#: The named presets of :func:`preset`.
+Preset = Literal["default", "paper"]
+PRESETS: tuple[str, ...] = typing.get_args(Preset)
+
+#: The default world model, configuration "C" of the tuning runs on seeds 100/101
+#: (benchmarks/results/2026-12-15-et-tuning/README.md): half the paper's width, half its blocks
+#: and 10 trajectory steps per token (about 4x fewer FLOPs per update than d_model 128, 4 blocks,
+#: k = 5), with its gradient clipped to norm 1. It differs from Table 1 only in these fields
+#: and in :data:`DEFAULT_MODEL_LR`.
+DEFAULT_MODEL = WorldModelConfig(
+    d_model=64, n_blocks=2, dim_feedforward=256, time_patch=10, max_grad_norm=1.0
+)
+#: The default model learning rate (Table 1: 1e-4), with :data:`DEFAULT_MODEL`.
+DEFAULT_MODEL_LR = 1e-3
 
 
 @dataclass(frozen=True)
@@ -69,16 +83,14 @@ class TrainConfig:
     n_pretrain: int = 1000
     n_collect: int = 1
     n_updates: int = 5
-    model_lr: float = 1e-4
+    model_lr: float = DEFAULT_MODEL_LR
     policy_lr: float = 1e-4
     ema_decay: float = 0.995
     trust_region: TrustRegionConfig = field(default_factory=TrustRegionConfig)
     update: Update = "trust-region-backprop"
     entropy_bonus: float = 1e-3
     policy: PolicyConfig = field(default_factory=PolicyConfig)
-    model: WorldModelConfig = field(
-        default_factory=lambda: WorldModelConfig(time_patch=DEFAULT_TIME_PATCH)
-    )
+    model: WorldModelConfig = field(default_factory=lambda: DEFAULT_MODEL)
     eval_every: int = 50
     eval_episodes: int = 10
     checkpoint_every: int = 100
@@ -146,7 +158,8 @@ def _check_int(name: str, value: object, low: int) -> None:
         raise ConfigError(f"TrainConfig.{name} must be {what}, got {value!r}")
 
 
-# Table 1 of the paper, per task; everything not listed is shared (TrainConfig defaults).
+# Table 1 of the paper, per task; everything not listed is shared (TrainConfig defaults, except
+# the world model and its learning rate: _PAPER).
 _TABLE_1 = {
     "Reacher5d": dict(
         trust_region=TrustRegionConfig(mean_bound=0.05, cov_bound=5e-4, loss_weight=10.0),
@@ -163,16 +176,24 @@ _TABLE_1 = {
 }
 
 
+# Table 1's shared world-model rows where the project's default differs: WorldModelConfig's
+# defaults are the paper's (k = 1, no clipping), the model learning rate is 1e-4.
+_PAPER = dict(model=WorldModelConfig(), model_lr=1e-4)
+
+
 def task_family(task: str) -> str:
     """``"ET/BoxPush-sparse-episodic-v0" -> "BoxPush"``."""
     return task.split("/")[-1].split("-")[0]
 
 
-def preset(task: str, **overrides) -> TrainConfig:
-    """The paper's Table 1 configuration for an episodic ``task`` id, with ``overrides``.
+def preset(task: str, name: Preset = "default", **overrides) -> TrainConfig:
+    """The configuration ``name`` for an episodic ``task`` id, with ``overrides``.
+
+    ``"paper"`` is the paper's Table 1 for the task's family, field by field; ``"default"`` is
+    the same with :data:`DEFAULT_MODEL` and :data:`DEFAULT_MODEL_LR` (module docstring).
 
     Raises:
-        ValueError: the id is not one of et_envs' episodic ids.
+        ValueError: the id is not one of et_envs' episodic ids, or ``name`` not a preset.
     """
     import et_envs
 
@@ -181,7 +202,10 @@ def preset(task: str, **overrides) -> TrainConfig:
             f"unknown task {task!r}; the Episode Transformer trains on the episodic ids: "
             f"{', '.join(et_envs.EPISODIC_IDS)}"
         )
-    return dataclasses.replace(TrainConfig(task=task, **_TABLE_1[task_family(task)]), **overrides)
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; the presets are {', '.join(PRESETS)}")
+    table = {**_TABLE_1[task_family(task)], **(_PAPER if name == "paper" else {})}
+    return dataclasses.replace(TrainConfig(task=task, **table), **overrides)
 
 
 def config_to_dict(config) -> dict[str, Any]:
