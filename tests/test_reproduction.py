@@ -7,8 +7,8 @@ CPU, torch 2.13.0) and are stored here as literals: the first study's configs (T
 for ``et``, the BB-TRPL defaults for ``bb-trpl``) on short budgets, through the harness's
 ``Method.run``. The ``et`` default has since become a smaller world model; these tests pin the
 first study's config explicitly: the ``paper`` preset (method ``et-paper``) with its time patch
-k = 5 (:data:`FIRST_STUDY_MODEL`); the bb-trpl Reacher5d-sparse run is the study's own first two rows
-(benchmarks/results/2026-12-12-first-study/Reacher5d-sparse/bb-trpl/seed0/progress.csv).
+k = 5 (:data:`FIRST_STUDY_MODEL`); the bb-trpl Reacher5d-sparse run is the study's own first
+two rows (benchmarks/results/2026-12-12-first-study/Reacher5d-sparse/bb-trpl/seed0/progress.csv).
 
 The one intended change: the policy update now takes the model's normalised return directly
 instead of de-normalising and re-normalising it. On the paper's update (reparameterised,

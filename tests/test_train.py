@@ -216,7 +216,7 @@ def test_no_trust_region_ablation_uses_entropy_bonus():
         trust_region=None,
         entropy_bonus=0.5,
     )
-    assert loss.item() == pytest.approx(-0.5 * stats["entropy"], rel=1e-5)
+    assert loss.item() == pytest.approx(-0.5 * float(stats["entropy"]), rel=1e-5)
     with pytest.raises(ValueError, match="old policy"):
         policy_loss(
             policy,

@@ -327,7 +327,9 @@ def test_projection_stats():
         "tr/cov_before",
         "tr/cov_after",
     }
-    assert all(isinstance(v, float) for v in logged.values())
+    assert all(
+        isinstance(v, torch.Tensor) and v.ndim == 0 and not v.requires_grad for v in logged.values()
+    )
 
 
 def test_ema_policy_update_math_and_no_grad():

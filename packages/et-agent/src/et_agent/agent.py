@@ -23,8 +23,9 @@ from torch import Tensor
 
 from et_agent.buffer import EpisodeBatch, EpisodeBuffer
 from et_agent.config import TrainConfig
+from et_agent.device import resolve_device
 from et_agent.imagination import policy_loss
-from et_agent.loop import Collector, Stats, TrainingDiverged, finite_stats
+from et_agent.loop import Collector, Stats, TrainingDiverged
 from et_agent.movement import TorchProMP
 from et_agent.policy import EMAPolicy, GaussianPolicy, NumpyPolicy
 from et_agent.world_model import ModelBatch, WorldModel, fit_step
@@ -35,7 +36,8 @@ class EpisodeTransformer:
 
     Construction seeds torch's global generator with ``config.seed`` (network initialisation,
     and dropout if the model uses it) and the agent's own generator (sampling of weights and
-    batches).
+    batches). Networks, buffer and generator live on ``config.device``
+    (:func:`et_agent.device.resolve_device`); :meth:`act` takes contexts on any device.
 
     Args:
         config: the run's configuration (its algorithm and network fields are used here).
@@ -45,22 +47,29 @@ class EpisodeTransformer:
 
     def __init__(self, config: TrainConfig, env: gymnasium.Env, capacity: int) -> None:
         self.config = config
+        self.device = device = resolve_device(config.device)
         torch.manual_seed(config.seed)
-        self.generator = torch.Generator().manual_seed(config.seed)
+        self.generator = torch.Generator(device=device).manual_seed(config.seed)
         episodic = env.unwrapped
-        self.promp = TorchProMP(episodic.promp)
+        self.promp = TorchProMP(episodic.promp).to(device)
         context_dim = env.observation_space.shape[0]
         weight_dim = env.action_space.shape[0]
         self.horizon = episodic.promp.T
-        self.policy = GaussianPolicy(context_dim, weight_dim, config.policy)
-        self.old_policy = EMAPolicy(self.policy, config.ema_decay)
+        self.policy = GaussianPolicy(context_dim, weight_dim, config.policy).to(device)
+        self.old_policy = EMAPolicy(self.policy, config.ema_decay).to(device)
         self.model = WorldModel(
             context_dim, self.horizon, 2 * self.promp.dof, episodic.state_dim, config.model
-        )
+        ).to(device)
         self.policy_optimizer = torch.optim.Adam(self.policy.parameters(), lr=config.policy_lr)
         self.model_optimizer = torch.optim.Adam(self.model.parameters(), lr=config.model_lr)
         self.buffer = EpisodeBuffer(
-            capacity, context_dim, weight_dim, self.promp.dof, self.horizon, episodic.state_dim
+            capacity,
+            context_dim,
+            weight_dim,
+            self.promp.dof,
+            self.horizon,
+            episodic.state_dim,
+            device=device,
         )
         self._sample = NumpyPolicy(lambda context: self.act(context, deterministic=False))
 
@@ -69,7 +78,9 @@ class EpisodeTransformer:
     @torch.no_grad()
     def act(self, context: Tensor, deterministic: bool = False) -> Tensor:
         """MP weights ``(B, d)`` for contexts ``(B, d_c)`` float32: the policy's mean if
-        ``deterministic``, else a sample drawn with the agent's generator."""
+        ``deterministic``, else a sample drawn with the agent's generator; on the agent's
+        device."""
+        context = context.to(self.device)
         if deterministic:
             return self.policy.mean_action(context)
         return self.policy(context).rsample(generator=self.generator)
@@ -118,7 +129,8 @@ class EpisodeTransformer:
 
     def update_model(self, batch: EpisodeBatch) -> Stats:
         """One world-model step on ``batch`` (Eq. 4); ``model_loss``, ``model_return_loss``,
-        ``model_state_loss``, ``model_grad_norm``.
+        ``model_state_loss``, ``model_grad_norm`` (0-d tensors: :class:`~et_agent.loop.StatsLog`
+        reads them once per row; the loss's finiteness check is this update's one host sync).
 
         Raises:
             TrainingDiverged: the loss is NaN or inf.
@@ -131,9 +143,9 @@ class EpisodeTransformer:
             self.model_optimizer,
             ModelBatch(batch.context, desired, states, batch.returns),
         )
-        return finite_stats(
-            {f"model_{key}": value for key, value in stats.items()}, "a model update"
-        )
+        if not torch.isfinite(torch.as_tensor(stats["loss"])):
+            raise TrainingDiverged(f"model_loss is {float(stats['loss'])} in a model update")
+        return {f"model_{key}": value for key, value in stats.items()}
 
     def update_policy(self, batch: EpisodeBatch) -> Stats:
         """One imagined update (Eq. 6) of theta on the batch's contexts, then the EMA update
@@ -173,7 +185,7 @@ class EpisodeTransformer:
         finally:
             self.model.requires_grad_(True)
         self.old_policy.update(self.policy)
-        return {"policy_loss": loss.item(), **stats}
+        return {"policy_loss": loss.detach(), **stats}
 
     # ------------------------------------------------------------------ state
 

@@ -57,6 +57,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from et_agent.device import check_device, resolve_device
 from et_agent.gaussian import Gaussian
 from et_agent.loop import Collector, Stats
 from et_agent.modules import Normaliser, mlp
@@ -84,6 +85,8 @@ class BBTRPLConfig:
         policy_lr, critic_lr: Adam learning rates.
         policy_epochs, critic_epochs: full-batch gradient steps per iteration.
         seed: seeds the network initialisation, the weight sampling and the env resets.
+        device: where the agent computes (``"cpu"``, ``"cuda"`` / ``"cuda:N"``, ``"auto"``;
+            :mod:`et_agent.device`); not part of a checkpoint's identity.
     """
 
     episodes_per_iteration: int = 76
@@ -99,6 +102,7 @@ class BBTRPLConfig:
     policy_epochs: int = 20
     critic_epochs: int = 10
     seed: int = 0
+    device: str = "cpu"
 
     def __post_init__(self) -> None:
         for name in ("episodes_per_iteration", "policy_epochs", "critic_epochs"):
@@ -125,6 +129,7 @@ class BBTRPLConfig:
             raise ValueError(
                 f"BBTRPLConfig: seed must be a non-negative integer, got {self.seed!r}"
             )
+        check_device(self.device, "BBTRPLConfig: device")
         for name, kind in (("policy", PolicyConfig), ("trust_region", TrustRegionConfig)):
             if not isinstance(getattr(self, name), kind):
                 raise ValueError(
@@ -155,18 +160,19 @@ class BBTRPL:
     def __init__(self, context_dim: int, weight_dim: int, config: BBTRPLConfig | None = None):
         self.config = config = BBTRPLConfig() if config is None else config
         self.trust_region = config.trust_region
+        self.device = device = resolve_device(config.device)
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(config.seed)
-            self.policy = GaussianPolicy(context_dim, weight_dim, config.policy)
-            self.critic = mlp(context_dim, config.critic_hidden_sizes, 1)
+            self.policy = GaussianPolicy(context_dim, weight_dim, config.policy).to(device)
+            self.critic = mlp(context_dim, config.critic_hidden_sizes, 1).to(device)
         #: the policy at the start of the previous iteration: the sampling projection's anchor
         self.previous_policy = copy.deepcopy(self.policy).requires_grad_(False)
         self.policy_optimizer = torch.optim.Adam(self.policy.parameters(), lr=config.policy_lr)
         self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=config.critic_lr)
-        self.generator = torch.Generator().manual_seed(config.seed)
+        self.generator = torch.Generator(device=device).manual_seed(config.seed)
         self.iteration = 0
         #: running statistics of all returns seen; the critic predicts standardised returns
-        self.return_norm = Normaliser((), dtype=torch.float64, running=True)
+        self.return_norm = Normaliser((), dtype=torch.float64, running=True).to(device)
         self._sample = NumpyPolicy(lambda context: self.act(context, deterministic=False))
 
     # ------------------------------------------------------------------ acting
@@ -183,8 +189,9 @@ class BBTRPL:
     @torch.no_grad()
     def act(self, context: Tensor, deterministic: bool = False) -> Tensor:
         """Weights ``(B, d)`` for ``context`` ``(B, context_dim)`` float32: the mean of ``q``
-        if ``deterministic`` (evaluation), else a sample of ``q`` (the agent's generator)."""
-        q = self.sampling_distribution(context)
+        if ``deterministic`` (evaluation), else a sample of ``q`` (the agent's generator); on
+        the agent's device."""
+        q = self.sampling_distribution(context.to(self.device))
         return q.mean if deterministic else q.rsample(generator=self.generator)
 
     def collect(self, collector: Collector) -> Batch:
@@ -194,11 +201,15 @@ class BBTRPL:
         episodes = collector.collect(
             self._sample, self.config.episodes_per_iteration, seed=reset_seed
         )
-        contexts = torch.as_tensor(episodes.contexts, dtype=torch.float32)
+
+        def tensor(array: np.ndarray) -> Tensor:
+            return torch.as_tensor(array, dtype=torch.float32, device=self.device)
+
+        contexts = tensor(episodes.contexts)
         return Batch(
             contexts=contexts,
-            weights=torch.as_tensor(episodes.weights, dtype=torch.float32),
-            returns=torch.as_tensor(episodes.returns, dtype=torch.float32),
+            weights=tensor(episodes.weights),
+            returns=tensor(episodes.returns),
             sampling=self.sampling_distribution(contexts),
         )
 
@@ -283,6 +294,8 @@ class BBTRPL:
         """Restore :meth:`state_dict`; the saved config must equal this agent's."""
         saved = state.get("config")
         current = asdict(self.config)
+        if isinstance(saved, dict):  # a checkpoint resumes on any device
+            saved = {**saved, "device": self.config.device}
         if saved != current:
             changed = sorted(
                 k for k in current if not isinstance(saved, dict) or saved.get(k) != current[k]

@@ -39,6 +39,7 @@ class EpisodeBuffer:
     Args:
         capacity: most episodes it holds (a run's whole budget: nothing is ever evicted).
         context_dim, weight_dim, dof, horizon, state_dim: per-episode shapes (see EpisodeBatch).
+        device: where the episodes are stored and sampled (the learner's device).
     """
 
     def __init__(
@@ -49,16 +50,17 @@ class EpisodeBuffer:
         dof: int,
         horizon: int,
         state_dim: int,
+        device: torch.device | str = "cpu",
     ) -> None:
         if capacity < 1:
             raise ValueError(f"EpisodeBuffer: capacity must be >= 1, got {capacity}")
         self.capacity = capacity
         self._data = {
-            "context": torch.zeros(capacity, context_dim),
-            "weights": torch.zeros(capacity, weight_dim),
-            "q0": torch.zeros(capacity, dof),
-            "states": torch.zeros(capacity, horizon, state_dim),
-            "returns": torch.zeros(capacity),
+            "context": torch.zeros(capacity, context_dim, device=device),
+            "weights": torch.zeros(capacity, weight_dim, device=device),
+            "q0": torch.zeros(capacity, dof, device=device),
+            "states": torch.zeros(capacity, horizon, state_dim, device=device),
+            "returns": torch.zeros(capacity, device=device),
         }
         self.size = 0
 
@@ -72,7 +74,7 @@ class EpisodeBuffer:
         row = dict(context=context, weights=weights, q0=q0, states=states, returns=episode_return)
         for name, value in row.items():
             target = self._data[name][self.size]
-            value = torch.as_tensor(value, dtype=target.dtype)
+            value = torch.as_tensor(value, dtype=target.dtype, device=target.device)
             if value.shape != target.shape:
                 raise ValueError(
                     f"EpisodeBuffer.add: {name} must have shape {tuple(target.shape)}, "
@@ -91,7 +93,9 @@ class EpisodeBuffer:
         """``batch_size`` episodes drawn uniformly with replacement from all stored ones."""
         if self.size == 0:
             raise RuntimeError("EpisodeBuffer.sample: the buffer is empty")
-        index = torch.randint(self.size, (batch_size,), generator=generator)
+        index = torch.randint(
+            self.size, (batch_size,), generator=generator, device=generator.device
+        )
         return EpisodeBatch(*(self._data[name][index] for name in FIELDS))
 
     def state_dict(self) -> dict:
@@ -114,5 +118,5 @@ class EpisodeBuffer:
                     f"EpisodeBuffer: checkpoint field {name} has shape {tuple(stored.shape)}, "
                     f"expected ({size}, {', '.join(map(str, self._data[name].shape[1:]))})"
                 )
-            self._data[name][:size] = stored
+            self._data[name][:size] = stored.to(self._data[name].device)
         self.size = size

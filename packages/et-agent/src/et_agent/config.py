@@ -17,6 +17,7 @@ import typing
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from et_agent.device import check_device
 from et_agent.policy import PolicyConfig
 from et_agent.trust_region import TrustRegionConfig
 from et_agent.world_model import WorldModelConfig
@@ -73,6 +74,9 @@ class TrainConfig:
         checkpoint_every: write the checkpoint every this many iterations (and at the end).
         tensorboard: also log to TensorBoard (needs the ``tensorboard`` extra).
         threads: ``torch.set_num_threads`` for the run.
+        device: where the agent computes, ``"cpu"``, ``"cuda"`` / ``"cuda:N"`` or ``"auto"``
+            (CUDA when available; :mod:`et_agent.device`). Only CPU runs are bitwise
+            reproducible; a checkpoint resumes on any device.
     """
 
     task: str = "ET/Reacher5d-sparse-episodic-v0"
@@ -96,6 +100,7 @@ class TrainConfig:
     checkpoint_every: int = 100
     tensorboard: bool = False
     threads: int = 2
+    device: str = "cpu"
 
     def __post_init__(self) -> None:
         positive = (
@@ -140,6 +145,10 @@ class TrainConfig:
                 raise ConfigError(
                     f"TrainConfig.{name} must be a {kind.__name__}, got {getattr(self, name)!r}"
                 )
+        try:
+            check_device(self.device, "TrainConfig.device")
+        except ValueError as error:
+            raise ConfigError(str(error)) from None
         if self.update not in UPDATES:
             raise ConfigError(f"TrainConfig.update must be one of {UPDATES}, got {self.update!r}")
 

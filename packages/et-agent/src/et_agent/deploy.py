@@ -33,7 +33,7 @@ def save_policy(out_dir: Path, policy: GaussianPolicy, task: str) -> Path:
             k: list(v) if isinstance(v, tuple) else v for k, v in policy.config.__dict__.items()
         },
     }
-    tensors = {k: v.detach().contiguous() for k, v in policy.state_dict().items()}
+    tensors = {k: v.detach().cpu().contiguous() for k, v in policy.state_dict().items()}
     for name, write in (
         (WEIGHTS_FILE, lambda p: save_file(tensors, str(p))),
         (META_FILE, lambda p: p.write_text(json.dumps(meta, indent=2) + "\n")),

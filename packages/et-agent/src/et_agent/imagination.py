@@ -43,7 +43,7 @@ def policy_loss(
     trust_region: TrustRegionConfig | None,
     entropy_bonus: float,
     generator: torch.Generator | None = None,
-) -> tuple[Tensor, dict[str, float]]:
+) -> tuple[Tensor, dict[str, Tensor]]:
     """Loss of one imagined policy update and its diagnostics.
 
     Args:
@@ -58,19 +58,20 @@ def policy_loss(
         generator: torch RNG for the samples.
 
     Returns:
-        ``(loss, stats)``: the scalar loss and floats for logging (``predicted_return``,
+        ``(loss, stats)``: the scalar loss and detached 0-d tensors for logging
+        (``et_agent.loop.StatsLog`` reads them once per row; ``predicted_return``,
         ``entropy``, and with a trust region ``tr_loss_mean``, ``tr_loss_cov`` and the
         projection activity of :func:`projection_stats`).
     """
     dist = policy(context)
-    stats: dict[str, float] = {"entropy": dist.entropy().mean().item()}
+    stats: dict[str, Tensor] = {"entropy": dist.entropy().mean().detach()}
     if trust_region is None:
         if update != "backprop":
             raise ValueError(f"policy_loss: update {update!r} needs a trust region")
         weights = dist.rsample(generator=generator)
         predicted = predict_return(context, promp(weights, q0))
         loss = -predicted.mean() - entropy_bonus * dist.entropy().mean()
-        stats["predicted_return"] = predicted.mean().item()
+        stats["predicted_return"] = predicted.mean().detach()
         return loss, stats
 
     if old_policy is None:
@@ -91,9 +92,9 @@ def policy_loss(
     else:
         raise ValueError(f"policy_loss: update must be 'backprop' or 'reinforce', got {update!r}")
     stats.update(
-        predicted_return=predicted.mean().item(),
-        tr_loss_mean=tr_loss.mean.item(),
-        tr_loss_cov=tr_loss.cov.item(),
+        predicted_return=predicted.mean().detach(),
+        tr_loss_mean=tr_loss.mean.detach(),
+        tr_loss_cov=tr_loss.cov.detach(),
         **projection_stats(dist, projected, old, trust_region).as_dict(),
     )
     return objective + tr_loss.total, stats

@@ -17,17 +17,18 @@ The shells are ``et_agent.train.train`` (``et-train``: its own ``progress.csv`` 
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import gymnasium
 import numpy as np
+import torch
 from torch import Tensor
 
-#: One update's statistics, e.g. ``{"model_loss": 0.3, "grad_norm": 1.2}``.
-Stats = dict[str, float]
+#: One update's statistics, e.g. ``{"model_loss": 0.3, "grad_norm": 1.2}``: floats or 0-d
+#: tensors (read by :class:`StatsLog` once per row, not once per update).
+Stats = dict[str, float | Tensor]
 
 
 @dataclass(frozen=True)
@@ -107,23 +108,28 @@ class Collector:
 
 
 class StatsLog:
-    """Running lists of statistics; :meth:`means` averages (and clears) them for one row."""
+    """Running lists of statistics; :meth:`means` averages (and clears) them for one row.
+
+    Tensor statistics stay tensors (on their device) until :meth:`means` or
+    :meth:`state_dict` reads them, one transfer per statistic, so an update needs no host sync
+    for its logging.
+    """
 
     def __init__(self) -> None:
-        self._values: dict[str, list[float]] = {}
+        self._values: dict[str, list[float | Tensor]] = {}
 
     def record(self, stats: Stats) -> None:
         for key, value in stats.items():
             self._values.setdefault(key, []).append(value)
 
-    def means(self) -> Stats:
+    def means(self) -> dict[str, float]:
         """The mean of each statistic since the last call (in first-recorded order)."""
-        means = {key: float(np.mean(values)) for key, values in self._values.items()}
+        means = {key: float(np.mean(_floats(values))) for key, values in self._values.items()}
         self._values = {}
         return means
 
     def state_dict(self) -> str:
-        return json.dumps(self._values)
+        return json.dumps({key: _floats(values) for key, values in self._values.items()})
 
     def load_state_dict(self, state: str) -> None:
         self._values = json.loads(state)
@@ -204,12 +210,11 @@ class Loop:
         self.log.load_state_dict(state["running"])
 
 
-def finite_stats(stats: Stats, where: str) -> Stats:
-    """``stats`` unchanged, or :class:`TrainingDiverged` if a ``*loss`` value is NaN or inf."""
-    for key, value in stats.items():
-        if key.endswith("loss") and not math.isfinite(value):
-            raise TrainingDiverged(f"{key} is {value} in {where}")
-    return stats
+def _floats(values: list[float | Tensor]) -> list[float]:
+    """``values`` as Python floats; 0-d tensors are stacked and copied to the host at once."""
+    if values and all(isinstance(value, Tensor) for value in values):
+        return torch.stack(values).tolist()
+    return [float(value) for value in values]
 
 
 class TrainingDiverged(RuntimeError):

@@ -225,5 +225,5 @@ class NumpyPolicy:
         single = context.ndim == 1
         with torch.no_grad():
             weights = self.act(torch.from_numpy(np.atleast_2d(context)))
-        weights = weights.double().numpy()
+        weights = weights.to("cpu", torch.float64).numpy()
         return weights[0] if single else weights

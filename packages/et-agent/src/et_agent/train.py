@@ -11,15 +11,18 @@ a :class:`~et_agent.loop.Loop`:
 3. every ``eval_every`` iterations an evaluation with the policy's mean on fixed contexts,
    logged to ``progress.csv``; every ``checkpoint_every`` iterations an atomic checkpoint.
 
-The run directory holds ``config.json``, ``progress.csv``, ``checkpoint.pt``, the deployable
-``policy.safetensors`` + ``policy.json``, ``summary.json`` and ``learning_curve.png``. A run
-resumes from its checkpoint bitwise on CPU: every random number comes from one torch generator
-and the env's own generator, both saved with the rest of the state.
+``config.device`` picks where the agent computes (:mod:`et_agent.device`); a checkpoint resumes
+on any device. The run directory holds ``config.json``, ``progress.csv``, ``checkpoint.pt``, the
+deployable ``policy.safetensors`` + ``policy.json``, ``summary.json`` and
+``learning_curve.png``. A run resumes from its checkpoint bitwise on CPU: every random number
+comes from one torch generator and the env's own generator, both saved with the rest of the
+state.
 """
 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import json
 import time
@@ -152,7 +155,7 @@ class _Run:
                 f"{path} does not hold a readable run state ({type(error).__name__}: {error}); "
                 "delete it to start the run afresh"
             ) from error
-        if saved != self.config:
+        if dataclasses.replace(saved, device=self.config.device) != self.config:
             raise CheckpointError(
                 "the checkpoint was written by a run with a different configuration; "
                 "resume with the same options or start a new --out directory"

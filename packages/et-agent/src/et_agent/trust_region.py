@@ -109,9 +109,10 @@ class ProjectionStats:
     cov_before: Tensor
     cov_after: Tensor
 
-    def as_dict(self, prefix: str = "") -> dict[str, float]:
-        """Plain floats for logging, keys ``prefix + field name``."""
-        return {prefix + f.name: float(getattr(self, f.name)) for f in fields(self)}
+    def as_dict(self, prefix: str = "") -> dict[str, Tensor]:
+        """The 0-d tensors for logging (``et_agent.loop.StatsLog`` reads them once per row),
+        keys ``prefix + field name``."""
+        return {prefix + f.name: getattr(self, f.name) for f in fields(self)}
 
 
 def distance_parts(p: Gaussian, q: Gaussian, projection: str) -> tuple[Tensor, Tensor]:

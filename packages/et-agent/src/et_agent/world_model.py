@@ -365,24 +365,26 @@ class WorldModel(nn.Module):
 
 def fit_step(
     model: WorldModel, optimizer: torch.optim.Optimizer, batch: ModelBatch
-) -> dict[str, float]:
+) -> dict[str, Tensor | float]:
     """One model update: zero grads, :meth:`WorldModel.loss`, backward, optional clip, step.
 
     Zeroing first also discards any gradient a policy update left in the model's parameters.
     Returns ``loss``, ``return_loss``, ``state_loss`` and ``grad_norm`` (before clipping;
-    NaN when ``config.max_grad_norm`` is ``None``, since then it is not computed).
+    the float NaN when ``config.max_grad_norm`` is ``None``, since then it is not computed) as
+    detached 0-d tensors on the model's device: reading them is the caller's choice (a host
+    sync per read on a GPU).
     """
     optimizer.zero_grad(set_to_none=True)
     losses = model.loss(batch)
     losses.total.backward()
-    grad_norm = math.nan
+    grad_norm: Tensor | float = math.nan
     if model.config.max_grad_norm is not None:
-        grad_norm = float(nn.utils.clip_grad_norm_(model.parameters(), model.config.max_grad_norm))
+        grad_norm = nn.utils.clip_grad_norm_(model.parameters(), model.config.max_grad_norm)
     optimizer.step()
     return {
-        "loss": losses.total.item(),
-        "return_loss": losses.returns.item(),
-        "state_loss": losses.states.item(),
+        "loss": losses.total.detach(),
+        "return_loss": losses.returns.detach(),
+        "state_loss": losses.states.detach(),
         "grad_norm": grad_norm,
     }
 
