@@ -21,6 +21,15 @@ Sections (``--section``, default: all of ``SECTIONS``), each written to
     python -m benchmarks.perf_agent --section world-model [--tasks ...] [--patches 1 2 5 10]
         [--episodes 500] [--held-out 200] [--model-updates 1000] [--threads 2]
 
+- ``iteration``: one training iteration of ``et-train`` broken down by phase (collection,
+  batch sampling, ProMP, model update, policy update incl. the trust-region projection,
+  evaluation, checkpoint, logging; the last three amortised over their cadence) for each preset
+  in ``--presets``, on ``--task`` after a seed phase of ``--episodes`` episodes, median of
+  ``--iterations`` iterations, ``--threads`` torch threads.
+
+    python -m benchmarks.perf_agent --section iteration [--task ...] [--presets default paper]
+        [--episodes 500] [--iterations 10] [--threads 1]
+
 To add a section: write ``def my_section(args) -> str`` returning a markdown body and register
 it in ``SECTIONS`` with its title.
 """
@@ -165,7 +174,7 @@ def world_model_section(args: argparse.Namespace) -> str:
     ]
     for task in args.tasks:
         n_total = args.episodes + args.held_out
-        base = preset(task, n_seed=args.episodes, threads=threads)
+        base = preset(task, "paper", n_seed=args.episodes, threads=threads)
         env = gymnasium.make(task)
         collector = EpisodeTransformer(base, env, capacity=n_total)
         collector.collect(Collector(env, seed=base.seed), n_total)
@@ -203,9 +212,129 @@ def world_model_section(args: argparse.Namespace) -> str:
     return "\n".join(lines) + "\n"
 
 
+class PhaseTimer:
+    """Wall seconds per named phase, summed over ``with timer("name"):`` blocks."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, list[float]] = {}
+
+    def __call__(self, name: str):
+        import contextlib
+
+        @contextlib.contextmanager
+        def phase():
+            start = time.perf_counter()
+            yield
+            self.seconds.setdefault(name, []).append(time.perf_counter() - start)
+
+        return phase()
+
+
+def time_iterations(config, iterations: int) -> dict[str, float]:
+    """Median milliseconds per iteration of each phase of ``config``'s run (module docstring)."""
+    import tempfile
+
+    from et_agent.checkpoint import save_checkpoint
+    from et_agent.policy import NumpyPolicy
+    from et_agent.train import build
+    from et_envs.evaluation import evaluate_episodic, evaluation_contexts
+
+    loop, _ = build(config)
+    agent, collector = loop.agent, loop.collector
+    agent.start(collector)
+    eval_env = loop.collector.env
+    contexts = evaluation_contexts(config.task, config.eval_episodes)
+    mean = NumpyPolicy(lambda context: agent.act(context, deterministic=True))
+    per_iteration: dict[str, list[float]] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for _ in range(iterations):
+            timer = PhaseTimer()
+            with timer("collection"):
+                agent.collect(collector, config.n_collect)
+            for _ in range(config.n_updates):
+                with timer("batch sampling"):
+                    batch = agent.sample_batch()
+                with timer("ProMP (desired trajectories, once per update)"), torch.no_grad():
+                    agent.desired(batch)
+                with timer("model update (incl. its ProMP)"):
+                    loop.log.record(agent.update_model(batch))
+                with timer("policy update (incl. projection, ProMP, EMA)"):
+                    loop.log.record(agent.update_policy(batch))
+                with timer("  of which the projection (forward + backward)"):
+                    dist, old = agent.policy(batch.context), agent.old_policy(batch.context)
+                    projected = project(dist, old, config.trust_region)
+                    (projected.mean.sum() + projected.scale_tril.sum()).backward()
+                    agent.policy.zero_grad(set_to_none=True)
+            with timer(f"evaluation / {config.eval_every}"):
+                evaluate_episodic(eval_env, mean, contexts)
+            with timer(f"checkpoint / {config.checkpoint_every}"):
+                save_checkpoint(Path(tmp) / "checkpoint.pt", loop.state_dict())
+            with timer(f"logging (stats to floats) / {config.eval_every}"):
+                loop.log.means()
+            for name, seconds in timer.seconds.items():
+                if name.startswith("evaluation"):
+                    total = sum(seconds) / config.eval_every
+                elif name.startswith("checkpoint"):
+                    total = sum(seconds) / config.checkpoint_every
+                elif name.startswith("logging"):
+                    total = sum(seconds) / config.eval_every
+                else:
+                    total = sum(seconds)
+                per_iteration.setdefault(name, []).append(1e3 * total)
+    loop.collector.env.close()
+    return {name: statistics.median(ms) for name, ms in per_iteration.items()}
+
+
+def iteration_section(args: argparse.Namespace) -> str:
+    """Per-phase milliseconds of one ``et-train`` iteration for each preset."""
+    import os
+
+    from et_agent.config import preset
+
+    threads = args.threads[0]
+    torch.set_num_threads(threads)
+    load = os.getloadavg()[0]
+    results = {
+        name: time_iterations(
+            preset(args.task, name, n_seed=args.episodes, n_pretrain=10, threads=threads),
+            args.iterations,
+        )
+        for name in args.presets
+    }
+    phases = list(next(iter(results.values())))
+    not_in_sum = "  of which"
+    totals = {
+        name: sum(ms for phase, ms in result.items() if not phase.startswith(not_in_sum))
+        - result["ProMP (desired trajectories, once per update)"]
+        for name, result in results.items()
+    }
+    lines = [
+        f"{args.task}, after {args.episodes} seed episodes; median over {args.iterations} "
+        f"iterations of ms per iteration (n_collect 1, n_updates 5, batch 64); evaluation "
+        f"({10} episodes), checkpoint and logging amortised over their cadence (eval_every 50, "
+        f"checkpoint_every 100 iterations); {threads} torch thread(s); load average at the "
+        f"start {load:.1f} on this machine's cores (shared: absolute numbers are loaded ones, "
+        "the shares are what to read). The ProMP row is measured on its own and is contained "
+        "in the update rows; the total excludes it and the projection row.",
+        "",
+        "| phase | " + " | ".join(f"{name}: ms | {name}: share" for name in results) + " |",
+        "|---|" + "---:|---:|" * len(results),
+    ]
+    for phase in phases:
+        cells = []
+        for name, result in results.items():
+            cells += [f"{result[phase]:.1f}", f"{100 * result[phase] / totals[name]:.1f}%"]
+        lines.append(f"| {phase} | " + " | ".join(cells) + " |")
+    lines.append(
+        "| **total** | " + " | ".join(f"**{totals[n]:.1f}** | 100%" for n in results) + " |"
+    )
+    return "\n".join(lines) + "\n"
+
+
 SECTIONS: dict[str, tuple[str, Callable[[argparse.Namespace], str]]] = {
     "projections": ("Trust-region projections: forward + backward time", projections_section),
     "world-model": ("World model: speed and accuracy per time patch", world_model_section),
+    "iteration": ("et-train: one iteration by phase", iteration_section),
 }
 
 
@@ -227,7 +356,10 @@ def main(argv: list[str] | None = None) -> None:
         default=["ET/Reacher5d-sparse-episodic-v0", "ET/BoxPush-sparse-episodic-v0"],
     )
     parser.add_argument("--patches", type=int, nargs="+", default=[1, 2, 5, 10])
-    parser.add_argument("--episodes", type=int, default=500, help="training episodes (n_seed)")
+    parser.add_argument("--task", default="ET/Reacher5d-sparse-episodic-v0", help="iteration")
+    parser.add_argument("--presets", nargs="+", default=["default", "paper"], help="iteration")
+    parser.add_argument("--iterations", type=int, default=10, help="timed iterations")
+    parser.add_argument("--episodes", type=int, default=500, help="seed episodes (n_seed)")
     parser.add_argument("--held-out", type=int, default=200, help="held-out episodes")
     parser.add_argument("--model-updates", type=int, default=1000, help="n_pretrain")
     args = parser.parse_args(argv)
