@@ -28,7 +28,7 @@ Sections (``--section``, default: all of ``SECTIONS``), each written to
   ``--iterations`` iterations, ``--threads`` torch threads.
 
     python -m benchmarks.perf_agent --section iteration [--task ...] [--presets default paper]
-        [--episodes 500] [--iterations 10] [--threads 1]
+        [--episodes 500] [--iterations 10] [--threads 1] [--device cpu]
 
 To add a section: write ``def my_section(args) -> str`` returning a markdown body and register
 it in ``SECTIONS`` with its title.
@@ -174,7 +174,7 @@ def world_model_section(args: argparse.Namespace) -> str:
     ]
     for task in args.tasks:
         n_total = args.episodes + args.held_out
-        base = preset(task, "paper", n_seed=args.episodes, threads=threads)
+        base = preset(task, "paper", n_seed=args.episodes, threads=threads, device=args.device)
         env = gymnasium.make(task)
         collector = EpisodeTransformer(base, env, capacity=n_total)
         collector.collect(Collector(env, seed=base.seed), n_total)
@@ -296,7 +296,14 @@ def iteration_section(args: argparse.Namespace) -> str:
     load = os.getloadavg()[0]
     results = {
         name: time_iterations(
-            preset(args.task, name, n_seed=args.episodes, n_pretrain=10, threads=threads),
+            preset(
+                args.task,
+                name,
+                n_seed=args.episodes,
+                n_pretrain=10,
+                threads=threads,
+                device=args.device,
+            ),
             args.iterations,
         )
         for name in args.presets
@@ -312,7 +319,8 @@ def iteration_section(args: argparse.Namespace) -> str:
         f"{args.task}, after {args.episodes} seed episodes; median over {args.iterations} "
         f"iterations of ms per iteration (n_collect 1, n_updates 5, batch 64); evaluation "
         f"({10} episodes), checkpoint and logging amortised over their cadence (eval_every 50, "
-        f"checkpoint_every 100 iterations); {threads} torch thread(s); load average at the "
+        f"checkpoint_every 100 iterations); device {args.device}, {threads} torch thread(s); "
+        "load average at the "
         f"start {load:.1f} on this machine's cores (shared: absolute numbers are loaded ones, "
         "the shares are what to read). The ProMP row is measured on its own and is contained "
         "in the update rows; the total excludes it and the projection row.",
@@ -359,6 +367,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--task", default="ET/Reacher5d-sparse-episodic-v0", help="iteration")
     parser.add_argument("--presets", nargs="+", default=["default", "paper"], help="iteration")
     parser.add_argument("--iterations", type=int, default=10, help="timed iterations")
+    parser.add_argument(
+        "--device", default="cpu", help="world-model and iteration: cpu, cuda[:N] or auto"
+    )
     parser.add_argument("--episodes", type=int, default=500, help="seed episodes (n_seed)")
     parser.add_argument("--held-out", type=int, default=200, help="held-out episodes")
     parser.add_argument("--model-updates", type=int, default=1000, help="n_pretrain")
