@@ -24,7 +24,8 @@ Sections (``--section``, default: all of ``SECTIONS``), each written to
 - ``iteration``: one training iteration of ``et-train`` broken down by phase (collection,
   batch sampling, ProMP, model update, policy update incl. the trust-region projection,
   evaluation, checkpoint, logging; the last three amortised over their cadence) for each preset
-  in ``--presets``, on ``--task`` after a seed phase of ``--episodes`` episodes, median of
+  in ``--presets`` (``default``, ``paper``, or ``first-study``: the paper preset with k = 5, the
+  default of commit 7bd6979), on ``--task`` after a seed phase of ``--episodes`` episodes, median of
   ``--iterations`` iterations, ``--threads`` torch threads.
 
     python -m benchmarks.perf_agent --section iteration [--task ...] [--presets default paper]
@@ -285,20 +286,31 @@ def time_iterations(config, iterations: int) -> dict[str, float]:
     return {name: statistics.median(ms) for name, ms in per_iteration.items()}
 
 
-def iteration_section(args: argparse.Namespace) -> str:
-    """Per-phase milliseconds of one ``et-train`` iteration for each preset."""
-    import os
-
+def iteration_config(name: str, task: str, **overrides):
+    """The config ``name`` of the iteration section: a preset of ``et_agent.config``, or
+    ``"first-study"`` (the ``paper`` preset with time patch k = 5: the default of commit 7bd6979
+    and of the first study)."""
     from et_agent.config import preset
+    from et_agent.world_model import WorldModelConfig
+
+    if name == "first-study":
+        return preset(task, "paper", model=WorldModelConfig(time_patch=5), **overrides)
+    return preset(task, name, **overrides)
+
+
+def iteration_section(args: argparse.Namespace) -> str:
+    """Per-phase milliseconds of one ``et-train`` iteration for each config in ``--presets``,
+    measured in turn in this one process (so under the same load)."""
+    import os
 
     threads = args.threads[0]
     torch.set_num_threads(threads)
     load = os.getloadavg()[0]
     results = {
         name: time_iterations(
-            preset(
-                args.task,
+            iteration_config(
                 name,
+                args.task,
                 n_seed=args.episodes,
                 n_pretrain=10,
                 threads=threads,
@@ -365,7 +377,13 @@ def main(argv: list[str] | None = None) -> None:
     )
     parser.add_argument("--patches", type=int, nargs="+", default=[1, 2, 5, 10])
     parser.add_argument("--task", default="ET/Reacher5d-sparse-episodic-v0", help="iteration")
-    parser.add_argument("--presets", nargs="+", default=["default", "paper"], help="iteration")
+    parser.add_argument(
+        "--presets",
+        nargs="+",
+        choices=["default", "paper", "first-study"],
+        default=["default", "paper"],
+        help="iteration: configs to time (first-study: paper with k = 5, commit 7bd6979's)",
+    )
     parser.add_argument("--iterations", type=int, default=10, help="timed iterations")
     parser.add_argument(
         "--device", default="cpu", help="world-model and iteration: cpu, cuda[:N] or auto"

@@ -100,12 +100,16 @@ def main(argv: list[str] | None = None) -> None:
                 subprocess.Popen(command, stdout=log, stderr=log),
             )
         results = {}
-        for name, (out, start, process) in runs.items():
-            if process.wait() != 0:
-                raise SystemExit(
-                    f"{name} et-train failed:\n{(Path(tmp) / f'{name}.log').read_text()[-3000:]}"
-                )
-            results[name] = rates(out / "progress.csv", time.perf_counter() - start, env_steps)
+        while len(results) < len(runs):  # each side's own end time, whichever ends first
+            for name, (out, start, process) in runs.items():
+                if name in results or process.poll() is None:
+                    continue
+                wall_s = time.perf_counter() - start
+                if process.returncode != 0:
+                    log = (Path(tmp) / f"{name}.log").read_text()[-3000:]
+                    raise SystemExit(f"{name} et-train failed:\n{log}")
+                results[name] = rates(out / "progress.csv", wall_s, env_steps)
+            time.sleep(0.5)
     after_old, total_old = results["old"]
     after_new, total_new = results["new"]
     body = "\n".join(
