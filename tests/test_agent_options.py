@@ -105,8 +105,8 @@ def test_paper_units_score_imagined_returns_in_return_units(agent_after_start):
     stats_n = normalised.update_policy(batch_n)
     stats_p = paper.update_policy(batch_p)
     norm = normalised.model.return_norm
-    expected = stats_n["predicted_return"] * float(norm.std) + float(norm.mean)
-    assert stats_p["predicted_return"] == pytest.approx(expected, rel=1e-5)
+    expected = float(stats_n["predicted_return"]) * float(norm.std) + float(norm.mean)
+    assert float(stats_p["predicted_return"]) == pytest.approx(expected, rel=1e-5)
     assert float(norm.std) > 2.0  # the two units really differ on this task
 
 

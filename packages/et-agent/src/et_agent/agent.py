@@ -31,8 +31,9 @@ from torch import Tensor
 from et_agent import metrics
 from et_agent.buffer import EpisodeBatch, EpisodeBuffer
 from et_agent.config import TrainConfig
+from et_agent.device import resolve_device
 from et_agent.imagination import policy_loss
-from et_agent.loop import Collector, Episodes, Stats, TrainingDiverged, finite_stats
+from et_agent.loop import Collector, Episodes, Stats, TrainingDiverged
 from et_agent.movement import torch_primitive
 from et_agent.policy import EMAPolicy, GaussianPolicy, NumpyPolicy
 from et_agent.world_model import (
@@ -48,7 +49,8 @@ class EpisodeTransformer:
 
     Construction seeds torch's global generator with ``config.seed`` (network initialisation,
     and dropout if the model uses it) and the agent's own generator (sampling of weights and
-    batches).
+    batches). Networks, buffer and generator live on ``config.device``
+    (:func:`et_agent.device.resolve_device`); :meth:`act` takes contexts on any device.
 
     Args:
         config: the run's configuration (its algorithm and network fields are used here).
@@ -59,15 +61,16 @@ class EpisodeTransformer:
 
     def __init__(self, config: TrainConfig, env: gymnasium.Env, capacity: int) -> None:
         self.config = config
+        self.device = device = resolve_device(config.device)
         torch.manual_seed(config.seed)
-        self.generator = torch.Generator().manual_seed(config.seed)
+        self.generator = torch.Generator(device=device).manual_seed(config.seed)
         episodic = env.unwrapped
-        self.mp = torch_primitive(episodic.mp)
+        self.mp = torch_primitive(episodic.mp).to(device)
         context_dim = env.observation_space.shape[0]
         weight_dim = env.action_space.shape[0]
         self.horizon = episodic.mp.T
-        self.policy = GaussianPolicy(context_dim, weight_dim, config.policy)
-        self.old_policy = EMAPolicy(self.policy, config.ema_decay, config.ema_decay_cov)
+        self.policy = GaussianPolicy(context_dim, weight_dim, config.policy).to(device)
+        self.old_policy = EMAPolicy(self.policy, config.ema_decay, config.ema_decay_cov).to(device)
         self.model = build_world_model(
             context_dim,
             self.horizon,
@@ -75,7 +78,7 @@ class EpisodeTransformer:
             weight_dim,
             episodic.state_dim,
             config.model,
-        )
+        ).to(device)
         self.policy_optimizer = torch.optim.Adam(self.policy.parameters(), lr=config.policy_lr)
         if config.model_weight_decay > 0:
             self.model_optimizer = torch.optim.AdamW(
@@ -84,7 +87,13 @@ class EpisodeTransformer:
         else:
             self.model_optimizer = torch.optim.Adam(self.model.parameters(), lr=config.model_lr)
         self.buffer = EpisodeBuffer(
-            capacity, context_dim, weight_dim, self.mp.dof, self.horizon, episodic.state_dim
+            capacity,
+            context_dim,
+            weight_dim,
+            self.mp.dof,
+            self.horizon,
+            episodic.state_dim,
+            device=device,
         )
         self._sample = NumpyPolicy(lambda context: self.act(context, deterministic=False))
         # (predicted, real) returns of the episodes collected since the last model_quality()
@@ -95,7 +104,9 @@ class EpisodeTransformer:
     @torch.no_grad()
     def act(self, context: Tensor, deterministic: bool = False) -> Tensor:
         """MP weights ``(B, d)`` for contexts ``(B, d_c)`` float32: the policy's mean if
-        ``deterministic``, else a sample drawn with the agent's generator."""
+        ``deterministic``, else a sample drawn with the agent's generator; on the agent's
+        device."""
+        context = context.to(self.device)
         if deterministic:
             return self.policy.mean_action(context)
         return self.policy(context).rsample(generator=self.generator)
@@ -173,17 +184,21 @@ class EpisodeTransformer:
 
     @torch.no_grad()
     def predict_returns(self, episodes: Episodes) -> Tensor:
-        """The model's ``R_hat`` ``(N,)`` in return units for episodes the env ran (their
-        contexts, weights and ``info["initial_position"]`` / ``["initial_velocity"]``), in
-        evaluation mode."""
-        context = torch.as_tensor(episodes.contexts, dtype=torch.float32)
-        weights = torch.as_tensor(episodes.weights, dtype=torch.float32)
-        q0 = np.stack([info["initial_position"] for info in episodes.infos])
-        qd0 = np.stack([info["initial_velocity"] for info in episodes.infos])
-        q0 = torch.as_tensor(q0, dtype=torch.float32)
-        qd0 = torch.as_tensor(qd0, dtype=torch.float32)
+        """The model's ``R_hat`` ``(N,)`` in return units, on the CPU, for episodes the env ran
+        (their contexts, weights and ``info["initial_position"]`` / ``["initial_velocity"]``),
+        in evaluation mode."""
+
+        def tensor(values) -> Tensor:
+            return torch.as_tensor(np.asarray(values), dtype=torch.float32, device=self.device)
+
+        q0 = tensor([info["initial_position"] for info in episodes.infos])
+        qd0 = tensor([info["initial_velocity"] for info in episodes.infos])
+        weights = tensor(episodes.weights)
         with evaluating(self.model):
-            return self.model.predict_return(context, self.encode(weights, q0, qd0))
+            predicted = self.model.predict_return(
+                tensor(episodes.contexts), self.encode(weights, q0, qd0)
+            )
+        return predicted.cpu()
 
     def model_quality(self, evaluation: Episodes | None = None) -> Stats:
         """:data:`et_agent.metrics.QUALITY_COLUMNS` for the episodes collected since the last
@@ -209,7 +224,8 @@ class EpisodeTransformer:
 
     def update_model(self, batch: EpisodeBatch) -> Stats:
         """One world-model step on ``batch`` (Eq. 4); ``model_loss``, ``model_return_loss``,
-        ``model_state_loss``, ``model_grad_norm``.
+        ``model_state_loss``, ``model_grad_norm`` (0-d tensors: :class:`~et_agent.loop.StatsLog`
+        reads them once per row; the loss's finiteness check is this update's one host sync).
 
         Raises:
             TrainingDiverged: the loss is NaN or inf.
@@ -222,9 +238,9 @@ class EpisodeTransformer:
             self.model_optimizer,
             ModelBatch(batch.context, desired, states, batch.returns),
         )
-        return finite_stats(
-            {f"model_{key}": value for key, value in stats.items()}, "a model update"
-        )
+        if not torch.isfinite(torch.as_tensor(stats["loss"])):
+            raise TrainingDiverged(f"model_loss is {float(stats['loss'])} in a model update")
+        return {f"model_{key}": value for key, value in stats.items()}
 
     def update_policy(self, batch: EpisodeBatch) -> Stats:
         """One imagined update (Eq. 6) of theta on the batch's contexts, then the EMA update
@@ -274,7 +290,7 @@ class EpisodeTransformer:
             self.model.requires_grad_(True)
             self.model.train()
         self.old_policy.update(self.policy)
-        return {"policy_loss": loss.item(), **stats}
+        return {"policy_loss": loss.detach(), **stats}
 
     # ------------------------------------------------------------------ state
 
