@@ -7,8 +7,9 @@ import torch
 
 from et_agent.agent import EpisodeTransformer
 from et_agent.checkpoint import load_checkpoint
-from et_agent.cli import train_main
+from et_agent.cli import eval_main, train_main
 from et_agent.config import ConfigError
+from et_agent.deploy import load_policy
 from et_agent.loop import Collector
 from et_agent.movement import TorchProDMP, TorchProMP, torch_primitive
 from tests.test_train import REACHER, tiny
@@ -46,6 +47,17 @@ def test_et_train_takes_mp_on_the_command_line(tmp_path):
     train_main([*argv, "--out", str(tmp_path), "--stop-after", "1"])
     assert '"mp": "prodmp"' in (tmp_path / "config.json").read_text()
     assert load_checkpoint(tmp_path / "checkpoint.pt")["buffer"]["weights"].shape[1] == 30
+
+
+def test_a_prodmp_policy_records_its_primitive_and_et_eval_runs_it(tmp_path, capsys):
+    flags = "--env-steps 3000 --n-seed 12 --n-pretrain 2 --batch-size 8 --eval-episodes 1"
+    model = "--model.d-model 16 --model.n-blocks 1 --model.n-heads 2 --model.time-patch 10"
+    argv = [*f"--task {REACHER} --mp prodmp {flags} {model} --threads 1".split()]
+    train_main([*argv, "--out", str(tmp_path), "--stop-after", "1"])
+    assert load_policy(tmp_path).mp == "prodmp"
+    capsys.readouterr()
+    eval_main(["--policy", str(tmp_path), "--episodes", "2"])
+    assert '"episodes": 2' in capsys.readouterr().out
 
 
 @pytest.mark.parametrize(

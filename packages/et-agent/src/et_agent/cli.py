@@ -143,11 +143,11 @@ def eval_main(argv: list[str] | None = None) -> None:
     except (FileNotFoundError, ValueError) as error:
         fail("et-eval", error)
     contexts = evaluation_contexts(policy.task, args.episodes)
-    result = evaluate_episodic(gymnasium.make(policy.task), policy, contexts)
+    result = evaluate_episodic(gymnasium.make(policy.task, mp=policy.mp), policy, contexts)
     print(json.dumps({"task": policy.task, "episodes": args.episodes, **result}, indent=2))
     if args.video is not None:
         env = gymnasium.make(
-            policy.task, render_mode="rgb_array_list", render_every=args.video_every
+            policy.task, mp=policy.mp, render_mode="rgb_array_list", render_every=args.video_every
         )
         env.reset(options={"context": contexts[0]})
         env.step(policy(contexts[0]))

@@ -18,15 +18,18 @@ from safetensors.torch import load_file, save_file
 from et_agent.checkpoint import atomic_write
 from et_agent.policy import GaussianPolicy, NumpyPolicy, PolicyConfig
 from et_envs import EPISODIC_IDS
+from et_envs.movement import MOVEMENT_PRIMITIVES
 
 WEIGHTS_FILE, META_FILE = "policy.safetensors", "policy.json"
 
 
-def save_policy(out_dir: Path, policy: GaussianPolicy, task: str) -> Path:
-    """Write the policy into ``out_dir`` (atomically); returns the weights file's path."""
+def save_policy(out_dir: Path, policy: GaussianPolicy, task: str, mp: str = "promp") -> Path:
+    """Write the policy of episodic id ``task`` with movement primitive ``mp`` into ``out_dir``
+    (atomically); returns the weights file's path."""
     out_dir = Path(out_dir)
     meta = {
         "task": task,
+        "mp": mp,
         "context_dim": policy.context_dim,
         "action_dim": policy.action_dim,
         "policy_config": {
@@ -49,13 +52,15 @@ class DeployedPolicy(NumpyPolicy):
     same leading shape (:class:`~et_agent.policy.NumpyPolicy`).
 
     Attributes:
-        task: the episodic env id the policy was trained on (execute its weights there).
+        task: the episodic env id the policy was trained on.
+        mp: its movement primitive: execute the weights in ``gymnasium.make(task, mp=mp)``.
         network: the underlying :class:`GaussianPolicy` (for ``distribution`` / sampling).
     """
 
-    def __init__(self, network: GaussianPolicy, task: str) -> None:
+    def __init__(self, network: GaussianPolicy, task: str, mp: str = "promp") -> None:
         self.network = network.eval()
         self.task = task
+        self.mp = mp
         super().__init__(self.network.mean_action)
 
 
@@ -82,7 +87,13 @@ def load_policy(path: Path | str) -> DeployedPolicy:
                 f"load_policy: {needed} not found (expected {WEIGHTS_FILE} + {META_FILE})"
             )
     try:
-        task, network = _build(json.loads(meta_path.read_text()))
+        meta = json.loads(meta_path.read_text())
+        task, network = _build(meta)
+        mp = meta.get("mp", "promp")  # files written before ProDMP hold no "mp"
+        if mp not in MOVEMENT_PRIMITIVES:
+            raise ValueError(
+                f"{META_FILE}: mp must be one of {', '.join(MOVEMENT_PRIMITIVES)}, got {mp!r}"
+            )
         expected = {name: tuple(t.shape) for name, t in network.state_dict().items()}
         with safe_open(str(weights_path), framework="pt") as file:
             found = {name: tuple(file.get_slice(name).get_shape()) for name in file.keys()}
@@ -94,11 +105,11 @@ def load_policy(path: Path | str) -> DeployedPolicy:
         bad = sorted(name for name, t in tensors.items() if not torch.isfinite(t).all())
         if bad:
             raise ValueError(f"{WEIGHTS_FILE}: tensors {bad} contain NaN or inf")
-        network = _build(json.loads(meta_path.read_text()), device="cpu")[1]
+        network = _build(meta, device="cpu")[1]
         network.load_state_dict(tensors)
     except (ValueError, TypeError, KeyError, RuntimeError, OSError, SafetensorError) as error:
         raise ValueError(f"load_policy: {folder} does not hold a valid policy: {error}") from error
-    return DeployedPolicy(network, task)
+    return DeployedPolicy(network, task, mp)
 
 
 #: Largest context / action size and hidden width ``policy.json`` may ask for.

@@ -170,7 +170,7 @@ class _Run:
 
     def checkpoint(self) -> None:
         save_checkpoint(self.out_dir / CHECKPOINT, self.state_dict())
-        save_policy(self.out_dir, self.loop.agent.policy, self.config.task)
+        save_policy(self.out_dir, self.loop.agent.policy, self.config.task, self.config.mp)
 
 
 def train(
