@@ -1,15 +1,11 @@
 """The NumPy ProMP and PD controller of et_envs.movement."""
 
-import json
-import os
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from et_envs.movement import PDController, ProMP
+from tests.reference import DATA, FILES, SHARED, load_reference
 
-REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "promp_reference.json"
 TASK_PROMPS = {
     "Reacher5d": dict(dof=5, T=200, dt=0.02, bandwidth_factor=3.0),
     "HopperJump": dict(dof=3, T=250, dt=0.008, bandwidth_factor=3.0),
@@ -18,13 +14,16 @@ TASK_PROMPS = {
 
 
 def reference_cases():
-    if not REFERENCE.is_file():
-        message = f"reference fixture not found at {REFERENCE}"
-        if os.environ.get("CI"):  # on CI the fixture is part of the checkout: a missing one fails
-            pytest.fail(f"{message} (CI is set)")
-        pytest.skip(message)
-    data = json.loads(REFERENCE.read_text())["tasks"]
+    data = load_reference("promp_reference.json")["tasks"]
     return [(task, case) for task, cases in data.items() for case in cases]
+
+
+@pytest.mark.parametrize("name", FILES)
+def test_the_shipped_fixtures_equal_the_projects_reference(name):
+    """tests/data/ holds copies of shared/reference/; compared wherever that is beside us."""
+    if not SHARED.is_dir():
+        pytest.skip(f"{SHARED} is not beside this checkout (the copy in tests/data is used)")
+    assert (DATA / name).read_bytes() == (SHARED / name).read_bytes()
 
 
 def test_positions_match_reference_suite():

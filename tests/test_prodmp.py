@@ -1,9 +1,5 @@
 """ProDMP: the NumPy generator against the reference suite, its torch twin, and mp="prodmp" envs."""
 
-import json
-import os
-from pathlib import Path
-
 import gymnasium
 import numpy as np
 import pytest
@@ -15,10 +11,10 @@ from et_agent.movement import TorchProDMP
 from et_envs import EPISODIC_IDS
 from et_envs.movement import ProDMP, ProMP
 from et_envs.registration import REPLANNING_PRESETS
+from tests.reference import load_reference
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
 
-REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "prodmp_reference.json"
 #: dof, T, dt, bandwidth factor of the three episodic tasks (TASKS.md)
 TASK_SHAPES = {
     "Reacher5d": dict(dof=5, T=200, dt=0.02, bandwidth_factor=3.0),
@@ -46,11 +42,7 @@ def task_of(env_id):
 
 
 def reference():
-    if not REFERENCE.is_file():
-        if os.environ.get("CI"):
-            pytest.fail(f"reference fixture missing at {REFERENCE} (CI is set)")
-        pytest.skip(f"reference fixture not found at {REFERENCE}")
-    return json.loads(REFERENCE.read_text())
+    return load_reference("prodmp_reference.json")
 
 
 def reference_prodmp(entry):
