@@ -5,7 +5,8 @@
         [--set bb-trpl.episodes_per_iteration=38] [--workers N] [--executor local|ray] \\
         [--ray-address ADDR] [--time-limit SECONDS] [--threads N]
     python -m benchmarks run --sweep benchmarks/sweeps/example.toml [--workers N] ...
-    python -m benchmarks report RESULTS_DIR --out DIR [--reference et] [--threshold 0.5 ...]
+    python -m benchmarks report RESULTS_DIR [RESULTS_DIR ...] --out DIR [--reference et]
+        [--threshold 0.5 ...] [--methods et bb-trpl] [--tasks Reacher5d-sparse ...]
     python -m benchmarks list
 
 The sweep's fields are those of :class:`benchmarks.sweep.Sweep` (given here as flags, or in a
@@ -74,9 +75,10 @@ class RunCommand:
 
 @dataclass(frozen=True)
 class ReportCommand:
-    """IQM / CI report of a results directory."""
+    """IQM / CI report of one or more results directories."""
 
-    results: tyro.conf.Positional[Path]
+    results: tyro.conf.Positional[tuple[Path, ...]]
+    """results roots (a run may appear under only one of them)"""
     out: Path
     """directory for report.md + PNGs"""
     config: Annotated[ReportConfig, tyro.conf.arg(name="")] = ReportConfig()
@@ -157,7 +159,10 @@ def _list() -> int:
 def _report(command: ReportCommand) -> int:
     from benchmarks.report import write_report
 
-    path = write_report(command.results, command.out, command.config)
+    try:
+        path = write_report(command.results, command.out, command.config)
+    except ValueError as error:  # no runs, a run under two roots, a selection without runs
+        raise UsageError(str(error)) from None
     print(f"report: {path}")
     return 0
 

@@ -1,7 +1,11 @@
-"""The report of a results directory: IQM with stratified-bootstrap CIs, curves, profiles.
+"""The report of one or more results directories: IQM with stratified-bootstrap CIs,
+curves, budget-matched comparisons, profiles.
 
-Only finished runs (``done`` marker) count; unfinished ones are listed. Statistics follow
-Agarwal et al. (2021) through rliable, on the scores of :mod:`benchmarks.scores`:
+Only finished runs (``done`` marker) count; unfinished ones are listed. Several results roots
+make one report (e.g. a new method's runs beside an older study's baselines); a task/method/
+seed found under two roots is an error. ``ReportConfig.methods`` / ``tasks`` select runs.
+Statistics follow Agarwal et al. (2021) through rliable, on the scores of
+:mod:`benchmarks.scores`:
 
 - final score of a run: the score of its last evaluation;
 - per task and aggregated over the tasks that every method has and that have normalised
@@ -13,21 +17,27 @@ Agarwal et al. (2021) through rliable, on the scores of :mod:`benchmarks.scores`
   budget; per method, IQM +- CI up to its smallest budget;
 - env steps to threshold: for each of ``thresholds``, the first grid point where a method's
   IQM curve reaches it, and per baseline the ratio baseline / reference (``"not reached"`` and
-  lower bounds where a curve never gets there);
-- probability of improvement of the reference method over each baseline
-  (``metrics.probability_of_improvement``, independent stratified bootstrap CI);
+  lower bounds where a curve never gets there) with a 95% percentile CI from resampling each
+  method's runs within each task (independently per method, ``reps`` replicates);
+- budget-matched comparison of the reference with each other method: over every task both
+  have (normalised scores), each run's score at the pair's common budget (the smallest final
+  env-step count among the two methods' runs there), IQM [CI] of both and the probability of
+  improvement of the reference (``metrics.probability_of_improvement``, independent
+  stratified bootstrap CI);
 - performance profiles (``library.create_performance_profile``).
 
 rliable draws its bootstrap indices from NumPy's global generator, so every estimate here is
 made right after ``np.random.seed(config.seed)`` (one rliable call per method or pair, the
-generator's previous state restored afterwards): the same data and seed give the same CIs.
+generator's previous state restored afterwards); the threshold ratios draw from
+``np.random.default_rng(config.seed)``, one per ratio: the same data and seed give the same
+CIs.
 """
 
 from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -67,6 +77,8 @@ class ReportConfig:
         at_steps: env-step counts at which every method's IQM score is also tabulated
             (equal-budget comparison; a run's score is carried forward from its last
             evaluation at or before the count; runs shorter than the count are left out).
+        methods: only these methods' runs (empty: every method found).
+        tasks: only these tasks' runs (empty: every task found).
     """
 
     reference: str = "et"
@@ -75,6 +87,8 @@ class ReportConfig:
     seed: int = 0
     points: int = 41
     at_steps: tuple[int, ...] = ()
+    methods: tuple[str, ...] = ()
+    tasks: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if self.reps < 1 or self.points < 2:
@@ -121,6 +135,19 @@ class Curve:
 
 
 @dataclass(frozen=True)
+class Pair:
+    """The reference against one method over the tasks both have, at their common budget:
+    ``env_steps`` (the smallest final count among their runs on ``tasks``), the seeds each
+    has on all those tasks, both IQM scores and P(reference > method)."""
+
+    tasks: list[str]
+    env_steps: float
+    seeds: dict[str, list[int]]
+    scores: dict[str, Estimate]
+    improvement: Estimate
+
+
+@dataclass(frozen=True)
 class WallClock:
     """How long the runs of one method on one task took: ``seconds`` per run (seed order,
     ``wall_s`` of its last evaluation) for ``env_steps`` (the largest run's final count)."""
@@ -133,7 +160,7 @@ class WallClock:
 class Report:
     """Everything the report shows (also written as ``report.json``)."""
 
-    root: str
+    roots: list[str]
     config: ReportConfig
     notes: list[str] = field(default_factory=list)
     runs: dict[str, dict[str, list[int]]] = field(default_factory=dict)  # task -> method -> seeds
@@ -147,9 +174,13 @@ class Report:
     steps_to_threshold: dict[float, dict[str, dict[str, float | None]]] = field(
         default_factory=dict
     )
+    # threshold -> task or AGGREGATE -> method -> 95% CI of its env steps / the reference's
+    ratio_intervals: dict[float, dict[str, dict[str, tuple[float, float]]]] = field(
+        default_factory=dict
+    )
     # task -> method -> env steps -> IQM score at that budget
     scores_at: dict[str, dict[str, dict[int, Estimate]]] = field(default_factory=dict)
-    improvement: dict[str, Estimate] = field(default_factory=dict)  # baseline -> P(ref > it)
+    pairs: dict[str, Pair] = field(default_factory=dict)  # method -> it against the reference
     profile_taus: list[float] = field(default_factory=list)
     profiles: dict[str, Curve] = field(default_factory=dict)
     wall_clock: dict[str, dict[str, WallClock]] = field(default_factory=dict)  # task -> method
@@ -158,30 +189,58 @@ class Report:
 # ------------------------------------------------------------------------------ loading
 
 
-def load_runs(root: Path) -> tuple[list[Run], list[str]]:
-    """The finished runs under ``root`` and the names of the unfinished ones."""
-    runs, unfinished = [], []
-    for config_path in sorted(Path(root).glob(f"*/*/seed*/{CONFIG}")):
-        run_dir = config_path.parent
-        spec = json.loads(config_path.read_text())["spec"]
-        name = f"{spec['task']}/{spec['method']}/seed{spec['seed']}"
-        if not (run_dir / DONE).exists():
-            unfinished.append(name)
-            continue
-        progress = pd.read_csv(run_dir / "progress.csv", float_precision="round_trip")
-        progress = progress.sort_values("env_steps")
-        task = get_task(spec["task"])
-        progress["score"] = scores(task, progress["eval_return"], progress["eval_success"])
-        runs.append(
-            Run(
-                spec["task"],
-                spec["method"],
-                int(spec["seed"]),
-                int(spec["env_steps"]),
-                progress.reset_index(drop=True),
+def load_runs(
+    roots: Path | Sequence[Path], config: ReportConfig | None = None
+) -> tuple[list[Run], list[str]]:
+    """The finished runs under ``roots`` that ``config`` selects, and the names of the
+    unfinished ones.
+
+    Raises:
+        ValueError: a task/method/seed found under two roots, or a method or task that
+            ``config`` names without a finished run.
+    """
+    roots = [Path(roots)] if isinstance(roots, str | Path) else [Path(r) for r in roots]
+    config = ReportConfig() if config is None else config
+    runs, unfinished, found = [], [], {}
+    for root in roots:
+        for config_path in sorted(root.glob(f"*/*/seed*/{CONFIG}")):
+            run_dir = config_path.parent
+            spec = json.loads(config_path.read_text())["spec"]
+            key = (spec["task"], spec["method"], int(spec["seed"]))
+            if (config.methods and key[1] not in config.methods) or (
+                config.tasks and key[0] not in config.tasks
+            ):
+                continue
+            name = f"{key[0]}/{key[1]}/seed{key[2]}"
+            if key in found:
+                raise ValueError(
+                    f"run {name} is under two results roots: {found[key]} and {run_dir}; "
+                    "give each run once (select with --methods / --tasks)"
+                )
+            found[key] = run_dir
+            if not (run_dir / DONE).exists():
+                unfinished.append(name)
+                continue
+            runs.append(_load_run(run_dir, *key))
+    for kind, wanted, have in (
+        ("method", config.methods, {r.method for r in runs}),
+        ("task", config.tasks, {r.task for r in runs}),
+    ):
+        missing = sorted(set(wanted) - have)
+        if missing:
+            raise ValueError(
+                f"no finished runs of {kind}(s) {missing} under {[str(r) for r in roots]}; "
+                f"found: {sorted(have)}"
             )
-        )
     return runs, unfinished
+
+
+def _load_run(run_dir: Path, task: str, method: str, seed: int) -> Run:
+    spec = json.loads((run_dir / CONFIG).read_text())["spec"]
+    progress = pd.read_csv(run_dir / "progress.csv", float_precision="round_trip")
+    progress = progress.sort_values("env_steps")
+    progress["score"] = scores(get_task(task), progress["eval_return"], progress["eval_success"])
+    return Run(task, method, seed, int(spec["env_steps"]), progress.reset_index(drop=True))
 
 
 # ------------------------------------------------------------------------------ statistics
@@ -251,17 +310,63 @@ def carried_forward(run: Run, grid: np.ndarray) -> np.ndarray:
     return np.where(index >= 0, values, np.nan)
 
 
-def _curve(per_task_runs: list[list[Run]], grid: np.ndarray, config: ReportConfig) -> Curve | None:
-    """IQM curve over tasks (one list of runs per task, same seeds in the same order)."""
+def curve_values(per_task_runs: list[list[Run]], grid: np.ndarray) -> np.ndarray:
+    """``(runs, tasks, points)`` scores on ``grid`` of one list of runs per task (same seeds
+    in the same order), carried forward; nan before a run's first evaluation and beyond the
+    smallest budget among the runs (a curve stops where its shortest run stops)."""
     budget = min(r.progress["env_steps"].iloc[-1] for runs in per_task_runs for r in runs)
-    values = np.stack(  # (runs, tasks, points)
+    values = np.stack(
         [np.stack([carried_forward(r, grid) for r in runs]) for runs in per_task_runs], axis=1
     )
-    keep = (grid <= budget) & np.isfinite(values).all(axis=(0, 1))
+    values[..., grid > budget] = np.nan
+    return values
+
+
+def _curve(values: np.ndarray, grid: np.ndarray, config: ReportConfig) -> Curve | None:
+    """IQM curve [CI] of ``(runs, tasks, points)`` values at the points where all are finite."""
+    keep = np.isfinite(values).all(axis=(0, 1))
     if not keep.any():
         return None
     point, interval = seeded_interval(values[..., keep], iqm_curve, config)
     return Curve(grid[keep].tolist(), point.tolist(), interval[0].tolist(), interval[1].tolist())
+
+
+def bootstrap_steps_to(
+    values: np.ndarray, grid: np.ndarray, threshold: float, rng: np.random.Generator, reps: int
+) -> np.ndarray:
+    """``(reps,)`` env steps at which the IQM curve of a stratified resample of the
+    ``(runs, tasks, points)`` ``values`` (runs drawn with replacement within each task) first
+    reaches ``threshold``; inf where it never does. Grid points where any run is nan (before
+    the first evaluation, past the shortest budget) are never reached, as in the point curve."""
+    runs, tasks, points = values.shape
+    index = rng.integers(0, runs, size=(reps, runs, tasks))
+    sample = values[index, np.arange(tasks)[None, None, :]]  # (reps, runs, tasks, points)
+    curves = stats.trim_mean(sample.reshape(reps, runs * tasks, points), 0.25, axis=1)
+    reached = (curves >= threshold) & np.isfinite(values).all(axis=(0, 1))
+    return np.where(reached.any(axis=1), grid[reached.argmax(axis=1)], np.inf)
+
+
+def ratio_interval(
+    reference: np.ndarray,
+    method: np.ndarray,
+    grid: np.ndarray,
+    threshold: float,
+    config: ReportConfig,
+) -> tuple[float, float]:
+    """95% percentile CI of (``method``'s env steps to ``threshold``) / (``reference``'s),
+    both ``(runs, tasks, points)`` on ``grid``, resampled independently. A replicate where
+    only the reference reaches it has ratio inf (where only the method does, 0); replicates
+    where neither does are left out (nan, nan when all are)."""
+    rng = np.random.default_rng(config.seed)
+    ours = bootstrap_steps_to(reference, grid, threshold, rng, config.reps)
+    theirs = bootstrap_steps_to(method, grid, threshold, rng, config.reps)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratios = theirs / ours
+    ratios = ratios[~np.isnan(ratios)]
+    if not len(ratios):
+        return math.nan, math.nan
+    low = np.quantile(ratios, 0.025, method="lower")
+    return float(low), float(np.quantile(ratios, 0.975, method="higher"))
 
 
 def _scores_at(runs: list[Run], config: ReportConfig) -> dict[int, Estimate]:
@@ -284,12 +389,18 @@ def first_reaching(curve: Curve | None, threshold: float) -> float | None:
     return None
 
 
-def build_report(root: Path, config: ReportConfig) -> Report:
-    """All the numbers of the report of the results root ``root``."""
-    runs, unfinished = load_runs(root)
+def build_report(roots: Path | Sequence[Path], config: ReportConfig) -> Report:
+    """All the numbers of the report of the results root(s) ``roots``."""
+    roots = [Path(roots)] if isinstance(roots, str | Path) else [Path(r) for r in roots]
+    runs, unfinished = load_runs(roots, config)
     if not runs:
-        raise ValueError(f"{root}: no finished runs (a run directory with a '{DONE}' marker)")
-    report = Report(root=str(root), config=config)
+        raise ValueError(
+            f"{', '.join(map(str, roots))}: no finished runs (a run directory with a "
+            f"'{DONE}' marker)"
+        )
+    report = Report(roots=[str(r) for r in roots], config=config)
+    # curve name -> (grid, method -> (runs, tasks, points) values): the threshold CIs' data
+    curve_data: dict[str, tuple[np.ndarray, dict[str, np.ndarray]]] = {}
     if unfinished:
         report.notes.append(f"{len(unfinished)} unfinished runs left out: {', '.join(unfinished)}")
     tasks = sorted({r.task for r in runs})
@@ -307,6 +418,7 @@ def build_report(root: Path, config: ReportConfig) -> Report:
             0, max(r.progress["env_steps"].iloc[-1] for r in task_runs), config.points
         )
         report.curves[task] = {}
+        curve_data[task] = (grid, {})
         for method in report.runs[task]:
             matrix, seeds = final_score_matrix(runs, method, [task])
             report.final_scores[task][method] = _estimate(matrix, iqm, config)
@@ -321,9 +433,11 @@ def build_report(root: Path, config: ReportConfig) -> Report:
             method_runs = [
                 next(r for r in task_runs if r.method == method and r.seed == s) for s in seeds
             ]
-            curve = _curve([method_runs], grid, config)
+            values = curve_values([method_runs], grid)
+            curve = _curve(values, grid, config)
             if curve is not None:
                 report.curves[task][method] = curve
+                curve_data[task][1][method] = values
             report.scores_at.setdefault(task, {})[method] = _scores_at(method_runs, config)
             report.wall_clock.setdefault(task, {})[method] = WallClock(
                 env_steps=max(float(r.progress["env_steps"].iloc[-1]) for r in method_runs),
@@ -337,18 +451,21 @@ def build_report(root: Path, config: ReportConfig) -> Report:
         report.notes.append(
             f"left out of the aggregate (a method lacks them, or raw-return scores): {left_out}"
         )
-    _aggregate(report, runs, methods, config)
-    _thresholds(report, config)
-    _improvement(report, runs, methods, config)
+    _aggregate(report, runs, methods, config, curve_data)
+    _thresholds(report, config, curve_data)
+    _pairs(report, runs, methods, config)
     return report
 
 
-def _aggregate(report: Report, runs: list[Run], methods: list[str], config: ReportConfig):
+def _aggregate(
+    report: Report, runs: list[Run], methods: list[str], config: ReportConfig, curve_data: dict
+) -> None:
     tasks = report.aggregate_tasks
     if not tasks:
         return
     horizon = min(r.progress["env_steps"].iloc[-1] for r in runs if r.task in tasks)
     grid = np.linspace(0, horizon, config.points)
+    curve_data[AGGREGATE] = (grid, {})
     matrices = {}
     for method in methods:
         matrix, seeds = final_score_matrix(runs, method, tasks)
@@ -361,9 +478,11 @@ def _aggregate(report: Report, runs: list[Run], methods: list[str], config: Repo
             [next(r for r in runs if (r.method, r.task, r.seed) == (method, t, s)) for s in seeds]
             for t in tasks
         ]
-        curve = _curve(per_task, grid, config)
+        values = curve_values(per_task, grid)
+        curve = _curve(values, grid, config)
         if curve is not None:
             report.curves.setdefault(AGGREGATE, {})[method] = curve
+            curve_data[AGGREGATE][1][method] = values
     if not matrices:
         return
     everything = np.concatenate([m.ravel() for m in matrices.values()])
@@ -377,31 +496,67 @@ def _aggregate(report: Report, runs: list[Run], methods: list[str], config: Repo
         )
 
 
-def _thresholds(report: Report, config: ReportConfig) -> None:
+def _thresholds(report: Report, config: ReportConfig, curve_data: dict) -> None:
     for threshold in config.thresholds:
         report.steps_to_threshold[threshold] = {
             name: {method: first_reaching(curve, threshold) for method, curve in curves.items()}
             for name, curves in report.curves.items()
         }
+        intervals = report.ratio_intervals[threshold] = {}
+        for name, (grid, values) in curve_data.items():
+            if config.reference not in values:
+                continue
+            intervals[name] = {
+                method: ratio_interval(values[config.reference], data, grid, threshold, config)
+                for method, data in values.items()
+                if method != config.reference
+            }
 
 
-def _improvement(report: Report, runs: list[Run], methods: list[str], config: ReportConfig):
-    reference, tasks = config.reference, report.aggregate_tasks
+def _pairs(report: Report, runs: list[Run], methods: list[str], config: ReportConfig) -> None:
+    """The budget-matched comparison of the reference with every other method."""
+    reference = config.reference
     if reference not in methods:
         report.notes.append(
             f"reference method {reference!r} has no finished runs: no probability of "
             "improvement and no env-steps ratios"
         )
         return
-    if not tasks:
-        return
-    x, _ = final_score_matrix(runs, reference, tasks)
     for method in methods:
         if method == reference:
             continue
-        y, _ = final_score_matrix(runs, method, tasks)
-        if len(x) and len(y):
-            report.improvement[method] = _estimate([x, y], improvement, config)
+        pair = (reference, method)
+        tasks = [
+            t
+            for t in report.runs
+            if set(pair) <= set(report.runs[t]) and score_kind(get_task(t)) != "raw return"
+        ]
+        seeds = {m: final_score_matrix(runs, m, tasks)[1] for m in pair}
+        if not tasks or not all(seeds.values()):
+            report.notes.append(
+                f"{method}: no normalised-score task on which it and {reference} share seeds "
+                "on every task: no budget-matched comparison"
+            )
+            continue
+        chosen = [r for r in runs if r.task in tasks and r.method in pair]
+        budget = float(min(r.progress["env_steps"].iloc[-1] for r in chosen))
+        by_key = {(r.method, r.task, r.seed): r for r in chosen}
+        matrices = {
+            m: np.array(
+                [
+                    [carried_forward(by_key[m, t, s], np.array([budget]))[0] for t in tasks]
+                    for s in seeds[m]
+                ]
+            )
+            for m in pair
+        }
+        report.pairs[method] = Pair(
+            tasks=tasks,
+            env_steps=budget,
+            seeds=seeds,
+            scores={m: _estimate(matrices[m], iqm, config) for m in pair},
+            improvement=_estimate([matrices[reference], matrices[method]], improvement, config),
+        )
 
 
 def threshold_ratio(report: Report, threshold: float, name: str, method: str) -> str:
@@ -422,14 +577,24 @@ def threshold_ratio(report: Report, threshold: float, name: str, method: str) ->
     return f"{theirs / ours:.3g}"
 
 
+def ratio_interval_text(report: Report, threshold: float, name: str, method: str) -> str:
+    """The 95% CI of ``threshold_ratio`` as text (empty where there is none)."""
+    low, high = report.ratio_intervals.get(threshold, {}).get(name, {}).get(method, (None, None))
+    if low is None or math.isnan(low):
+        return ""
+    return f"[{low:.3g}, {high:.3g}]"
+
+
 # ------------------------------------------------------------------------------ output
 
 
-def write_report(root: Path, out: Path, config: ReportConfig | None = None) -> Path:
-    """Build the report of ``root`` and write ``report.md``, ``report.json`` and the PNG
-    figures into ``out``; returns the path of ``report.md``."""
+def write_report(
+    roots: Path | Sequence[Path], out: Path, config: ReportConfig | None = None
+) -> Path:
+    """Build the report of the results root(s) ``roots`` and write ``report.md``,
+    ``report.json`` and the PNG figures into ``out``; returns the path of ``report.md``."""
     config = ReportConfig() if config is None else config
-    report = build_report(Path(root), config)
+    report = build_report(roots, config)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     methods = sorted({m for per_task in report.runs.values() for m in per_task})
@@ -501,8 +666,8 @@ def _figures(report: Report, out: Path, palette: dict) -> dict[str, str]:
         )
         ax.legend()
         figures["performance_profile"] = _save(fig, out / "performance_profile.png")
-    if report.improvement:
-        pairs = {f"{report.config.reference},{m}": e for m, e in report.improvement.items()}
+    if report.pairs:
+        pairs = {f"{report.config.reference},{m}": p.improvement for m, p in report.pairs.items()}
         ax = plot_utils.plot_probability_of_improvement(
             {k: np.array([e.point]) for k, e in pairs.items()},
             {k: np.array([[e.low], [e.high]]) for k, e in pairs.items()},
@@ -524,7 +689,10 @@ def _markdown(report: Report, figures: dict[str, str]) -> str:
     config = report.config
     lines = [
         provenance.header("Benchmark report", provenance.command_line("benchmarks")),
-        f"Results: `{report.root}`. Statistics: IQM with 95% percentile stratified bootstrap "
+        f"Results: {', '.join(f'`{r}`' for r in report.roots)}"
+        + (f" (methods {', '.join(config.methods)})" if config.methods else "")
+        + (f" (tasks {', '.join(config.tasks)})" if config.tasks else "")
+        + ". Statistics: IQM with 95% percentile stratified bootstrap "
         f"CIs (rliable), {config.reps} replications, `np.random.seed({config.seed})` before "
         "each estimate. Final score of a run = score of its last evaluation.",
         "",
@@ -566,7 +734,9 @@ def _markdown(report: Report, figures: dict[str, str]) -> str:
         lines += [
             "## Aggregate over tasks",
             "",
-            f"Tasks: {', '.join(report.aggregate_tasks)} (normalised scores).",
+            f"Tasks: {', '.join(report.aggregate_tasks)} (normalised scores; the tasks every "
+            "method has). Final scores: each method at its own budget — the budget-matched "
+            f"comparison with {config.reference} is further down.",
             "",
             "| method | IQM score [95% CI] |",
             "|---|---|",
@@ -603,32 +773,46 @@ def _markdown(report: Report, figures: dict[str, str]) -> str:
             "",
             f"First grid point where the IQM curve reaches {threshold:g}; ratio = the "
             f"method's env steps / {config.reference}'s (> x: the method never reaches it, so "
-            "x is a lower bound).",
+            "x is a lower bound); 95% CI from resampling each method's runs within each task "
+            f"({config.reps} replicates; inf: in those replicates only {config.reference} "
+            "reaches it).",
             "",
-            f"| curve | method | env steps | ratio to {config.reference} |",
-            "|---|---|---|---|",
+            f"| curve | method | env steps | ratio to {config.reference} | ratio 95% CI |",
+            "|---|---|---|---|---|",
         ]
         for name, steps in per_curve.items():
             for method, value in steps.items():
                 shown = "not reached" if value is None else f"{value:.0f}"
-                ratio = (
-                    ""
+                ratio, interval = (
+                    ("", "")
                     if method == config.reference
-                    else threshold_ratio(report, threshold, name, method)
+                    else (
+                        threshold_ratio(report, threshold, name, method),
+                        ratio_interval_text(report, threshold, name, method),
+                    )
                 )
-                lines.append(f"| {name} | {method} | {shown} | {ratio} |")
+                lines.append(f"| {name} | {method} | {shown} | {ratio} | {interval} |")
         lines.append("")
-    if report.improvement:
+    if report.pairs:
+        ref = config.reference
         lines += [
-            f"## Probability of improvement of {config.reference}",
+            f"## Budget-matched comparison with {ref}",
             "",
-            f"P({config.reference} > baseline) over {', '.join(report.aggregate_tasks)}, "
-            "independent stratified bootstrap CI.",
+            f"{ref} against each method over every normalised-score task both have, each "
+            "run scored at the pair's common budget (the smallest final env-step count among "
+            "the two methods' runs on those tasks; carried forward from its last evaluation); "
+            f"IQM [95% CI] and P({ref} > method), independent stratified bootstrap CI.",
             "",
-            "| baseline | P(improvement) [95% CI] |",
-            "|---|---|",
+            f"| method | tasks | env steps | seeds ({ref} / method) | IQM {ref} | IQM method "
+            f"| P({ref} > method) |",
+            "|---|---|---|---|---|---|---|",
         ]
-        lines += [f"| {m} | {e} |" for m, e in report.improvement.items()]
+        for method, pair in report.pairs.items():
+            lines.append(
+                f"| {method} | {', '.join(pair.tasks)} | {pair.env_steps:,.0f} | "
+                f"{len(pair.seeds[ref])} / {len(pair.seeds[method])} | {pair.scores[ref]} | "
+                f"{pair.scores[method]} | {pair.improvement} |"
+            )
         lines += _images(figures, ["probability_of_improvement"])
     if report.profiles:
         lines += [

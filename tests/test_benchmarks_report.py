@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 
 import numpy as np
 import pytest
@@ -33,17 +34,17 @@ def no_git(monkeypatch):
     monkeypatch.setattr(provenance, "git_commit", lambda: "test-commit")
 
 
-def write_run(root, task, method, seed, score, done=True):
+def write_run(root, task, method, seed, score, done=True, steps=STEPS):
     run_dir = root / task / method / f"seed{seed}"
     run_dir.mkdir(parents=True)
-    spec = {"method": method, "task": task, "seed": seed, "env_steps": int(STEPS[-1])}
+    spec = {"method": method, "task": task, "seed": seed, "env_steps": int(steps[-1])}
     (run_dir / "config.json").write_text(json.dumps({"spec": spec}))
     reference = REFERENCE_RETURNS.get(task)
     columns = progress_columns(get_task(task))
     lines = [",".join(columns)]
-    for steps, value in zip(STEPS, score, strict=True):
+    for count, value in zip(steps, score, strict=True):
         row = dict.fromkeys(columns, 0.1)
-        row["env_steps"], row["wall_s"] = steps, steps / 100
+        row["env_steps"], row["wall_s"] = count, count / 100
         row["eval_success"] = value if task == BOX else float("nan")
         row["eval_return"] = (
             reference.low + value * (reference.high - reference.low) if reference else 100 * value
@@ -114,7 +115,7 @@ def test_iqm_and_cis_equal_direct_rliable_calls(results, report):
         assert (estimate.point, estimate.low, estimate.high) == direct(matrix, iqm)
     x = np.stack([final(results, BOX, "et"), final(results, REACHER, "et")], axis=1)
     y = np.stack([final(results, BOX, "ppo"), final(results, REACHER, "ppo")], axis=1)
-    estimate = report.improvement["ppo"]
+    estimate = report.pairs["ppo"].improvement
     assert (estimate.point, estimate.low, estimate.high) == direct(
         [x, y], lambda a, b: np.array([metrics.probability_of_improvement(a, b)])
     )
@@ -219,3 +220,78 @@ def test_wall_clock_per_run_comes_from_the_last_evaluation(results, report, tmp_
     text = write_report(results, tmp_path / "out", CONFIG).read_text()
     assert "## Wall clock per run" in text
     assert f"| {REACHER} | et | {len(SEEDS)} | 10,000 | 100 | 100-100 |" in text
+
+
+def test_several_roots_make_one_report_and_select_methods_and_tasks(results, report, tmp_path):
+    import shutil
+
+    first, second = tmp_path / "first", tmp_path / "second"
+    for task in (REACHER, BOX, HOPPER):
+        for method in CURVES:
+            root = first if method == "et" else second
+            shutil.copytree(results / task / method, root / task / method)
+    combined = build_report([first, second], CONFIG)
+    assert combined.final_scores == report.final_scores
+    assert combined.pairs == report.pairs and combined.roots == [str(first), str(second)]
+    selected = build_report(
+        [first, second], dataclasses.replace(CONFIG, methods=("et", "ppo"), tasks=(REACHER,))
+    )
+    assert selected.runs == {REACHER: {"et": list(SEEDS), "ppo": list(SEEDS)}}
+    with pytest.raises(ValueError, match=r"no finished runs of method\(s\) \['sac'\]"):
+        build_report([first, second], dataclasses.replace(CONFIG, methods=("et", "sac")))
+    with pytest.raises(ValueError, match="under two results roots"):
+        build_report([results, first], CONFIG)
+
+
+def test_threshold_ratio_interval_matches_the_resampling_distribution(tmp_path):
+    from benchmarks.report import bootstrap_steps_to, curve_values, load_runs
+
+    # et: one run reaches score 1 at 1,000 env steps, the other at 3,000; the IQM of two
+    # runs is their mean, which reaches 0.5 at 1,000 unless both draws are the slow run
+    # (probability 1/4), then at 3,000. bb-trpl's one run reaches it at 6,000: ratio 6 or 2.
+    root = tmp_path / "results"
+    write_run(root, REACHER, "et", 0, (STEPS >= 1000).astype(float))
+    write_run(root, REACHER, "et", 1, (STEPS >= 3000).astype(float))
+    write_run(root, REACHER, "bb-trpl", 0, (STEPS >= 6000).astype(float))
+    config = dataclasses.replace(CONFIG, thresholds=(0.5,), reps=4000)
+    report = build_report(root, config)
+    assert threshold_ratio(report, 0.5, REACHER, "bb-trpl") == "6"
+    assert report.ratio_intervals[0.5][REACHER]["bb-trpl"] == (2.0, 6.0)
+    runs, _ = load_runs(root)
+    grid = np.linspace(0, 10_000, config.points)
+    values = curve_values([[r for r in runs if r.method == "et"]], grid)
+    steps = bootstrap_steps_to(values, grid, 0.5, np.random.default_rng(1), 4000)
+    assert set(np.unique(steps)) == {1000.0, 3000.0}
+    assert np.mean(steps == 3000.0) == pytest.approx(0.25, abs=0.03)
+    text = write_report(root, tmp_path / "out", config).read_text()
+    assert f"| {REACHER} | bb-trpl | 6000 | 6 | [2, 6] |" in text
+    never = build_report(root, dataclasses.replace(config, thresholds=(0.5, 2.0)))
+    low, high = never.ratio_intervals[2.0][REACHER]["bb-trpl"]
+    assert math.isnan(low) and math.isnan(high)  # neither reaches 2.0 in any replicate
+
+
+def test_budget_matched_comparison_uses_the_pairs_tasks_and_common_budget(tmp_path):
+    root = tmp_path / "results"
+    short = STEPS[:5]  # et stops at 4,000 env steps
+    for seed in SEEDS:
+        for task in (REACHER, BOX):
+            write_run(root, task, "et", seed, CURVES["et"](short) + 0.01 * seed, steps=short)
+            write_run(root, task, "bb-trpl", seed, CURVES["bb-trpl"](STEPS) - 0.01 * seed)
+        write_run(root, REACHER, "ppo", seed, CURVES["ppo"](STEPS) + 0.01 * seed)
+    report = build_report(root, CONFIG)
+    assert report.aggregate_tasks == [REACHER]  # the only task every method has
+    pair = report.pairs["bb-trpl"]
+    assert pair.tasks == [BOX, REACHER] and pair.env_steps == 4000.0
+    assert pair.seeds == {"et": list(SEEDS), "bb-trpl": list(SEEDS)}
+    # at 4,000 steps bb-trpl scores 0.9 * 0.4 - 0.01 seed on both tasks, et 0.9 + 0.01 seed
+    trpl = np.array([[0.36 - 0.01 * s] * 2 for s in SEEDS])
+    et = np.array([[0.9 + 0.01 * s] * 2 for s in SEEDS])
+    estimate = pair.scores["bb-trpl"]
+    assert (estimate.point, estimate.low, estimate.high) == pytest.approx(direct(trpl, iqm))
+    estimate = pair.scores["et"]
+    assert (estimate.point, estimate.low, estimate.high) == pytest.approx(direct(et, iqm))
+    assert pair.improvement.point == 1.0
+    assert report.pairs["ppo"].tasks == [REACHER] and report.pairs["ppo"].env_steps == 4000.0
+    text = write_report(root, tmp_path / "out", CONFIG).read_text()
+    assert "## Budget-matched comparison with et" in text
+    assert f"| bb-trpl | {BOX}, {REACHER} | 4,000 | 5 / 5 |" in text

@@ -123,7 +123,7 @@ def test_a_tiny_sweep_end_to_end_with_report(tmp_path, capsys):
     )
     text = (report_dir / "report.md").read_text()
     assert text.startswith("# Benchmark report") and "commit: test-commit" in text
-    assert "| ppo | 2 |" in text and "P(bb-trpl > baseline)" in text
+    assert "| ppo | 2 |" in text and "P(bb-trpl > method)" in text
     for figure in (
         "curves_Reacher5d-dense",
         "final_iqm",
