@@ -1,9 +1,12 @@
 """The report of one or more results directories: IQM with stratified-bootstrap CIs,
 curves, budget-matched comparisons, profiles.
 
-Only finished runs (``done`` marker) count; unfinished ones are listed. Several results roots
-make one report (e.g. a new method's runs beside an older study's baselines); a task/method/
-seed found under two roots is an error. ``ReportConfig.methods`` / ``tasks`` select runs.
+Only finished runs (``done`` marker) count; unfinished ones are listed. A run with
+hyperparameter overrides is its own method, labelled by them (:func:`method_label`, e.g.
+``et[update=entropy-backprop]``), so an ablation's runs sit beside the method's own. Several
+results roots make one report (e.g. a new method's runs beside an older study's baselines); a
+task/method/seed found under two roots is an error. ``ReportConfig.methods`` / ``tasks``
+select runs (by label).
 Statistics follow Agarwal et al. (2021) through rliable, on the scores of
 :mod:`benchmarks.scores`:
 
@@ -40,6 +43,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -77,7 +81,8 @@ class ReportConfig:
         at_steps: env-step counts at which every method's IQM score is also tabulated
             (equal-budget comparison; a run's score is carried forward from its last
             evaluation at or before the count; runs shorter than the count are left out).
-        methods: only these methods' runs (empty: every method found).
+        methods: only these methods' runs, by :func:`method_label` (empty: every method
+            found).
         tasks: only these tasks' runs (empty: every task found).
     """
 
@@ -189,6 +194,28 @@ class Report:
 # ------------------------------------------------------------------------------ loading
 
 
+def method_label(spec: dict[str, Any]) -> str:
+    """A run's method as the report names it: the harness method, followed by the run's
+    overrides (nested tables flattened with dots, sorted) in brackets when it has any, e.g.
+    ``et[model.predict_states=false]``."""
+    flat: dict[str, Any] = {}
+
+    def flatten(prefix: str, value: Any) -> None:
+        if isinstance(value, dict):
+            for key, inner in value.items():
+                flatten(f"{prefix}.{key}" if prefix else key, inner)
+        else:
+            flat[prefix] = value
+
+    flatten("", spec.get("overrides") or {})
+    if not flat:
+        return spec["method"]
+    shown = ", ".join(
+        f"{k}={v if isinstance(v, str) else json.dumps(v)}" for k, v in sorted(flat.items())
+    )
+    return f"{spec['method']}[{shown}]"
+
+
 def load_runs(
     roots: Path | Sequence[Path], config: ReportConfig | None = None
 ) -> tuple[list[Run], list[str]]:
@@ -206,7 +233,7 @@ def load_runs(
         for config_path in sorted(root.glob(f"*/*/seed*/{CONFIG}")):
             run_dir = config_path.parent
             spec = json.loads(config_path.read_text())["spec"]
-            key = (spec["task"], spec["method"], int(spec["seed"]))
+            key = (spec["task"], method_label(spec), int(spec["seed"]))
             if (config.methods and key[1] not in config.methods) or (
                 config.tasks and key[0] not in config.tasks
             ):

@@ -295,3 +295,30 @@ def test_budget_matched_comparison_uses_the_pairs_tasks_and_common_budget(tmp_pa
     text = write_report(root, tmp_path / "out", CONFIG).read_text()
     assert "## Budget-matched comparison with et" in text
     assert f"| bb-trpl | {BOX}, {REACHER} | 4,000 | 5 / 5 |" in text
+
+
+def test_runs_with_overrides_are_their_own_method_labelled_by_them(results, tmp_path):
+    import shutil
+
+    from benchmarks.report import method_label
+
+    assert method_label({"method": "et", "overrides": {}}) == "et"
+    spec = {"method": "et", "overrides": {"update": "entropy-backprop", "model": {"k": 1}}}
+    assert method_label(spec) == "et[model.k=1, update=entropy-backprop]"
+    assert method_label({"method": "et", "overrides": {"model": {"predict_states": False}}}) == (
+        "et[model.predict_states=false]"
+    )
+    # an ablation folder beside the method's own runs: same task/method/seed, other overrides
+    ablation = tmp_path / "ablation"
+    shutil.copytree(results / REACHER / "ppo", ablation / REACHER / "et")
+    for config_path in (ablation / REACHER / "et").glob("seed*/config.json"):
+        data = json.loads(config_path.read_text())
+        data["spec"] |= {"method": "et", "overrides": {"update": "entropy-backprop"}}
+        config_path.write_text(json.dumps(data))
+    label = "et[update=entropy-backprop]"
+    report = build_report(
+        [results, ablation], dataclasses.replace(CONFIG, methods=("et", label), tasks=(REACHER,))
+    )
+    assert report.runs[REACHER] == {"et": list(SEEDS), label: list(SEEDS)}
+    assert report.final_scores[REACHER][label].point == pytest.approx(0.2, abs=0.011)
+    assert report.pairs[label].improvement.point == 1.0
