@@ -63,6 +63,7 @@ def test_the_defaults_are_the_paper_behaviour_of_before():
     assert config.ema_decay_cov is None and config.sample_half_life is None
     assert config.refit_normalisers_every is None
     assert config.model_weight_decay == 0.0 and config.ensemble_penalty == 0.0
+    assert config.model_lr_final is None
     assert config.model.architecture == "transformer" and config.model.ensemble_size == 1
     model = build_world_model(D_C, T, D_S, D_W, D_E, SMALL)
     assert type(model) is WorldModel
@@ -77,6 +78,9 @@ def test_the_defaults_are_the_paper_behaviour_of_before():
         (dict(refit_normalisers_every=0), "refit_normalisers_every"),
         (dict(model_weight_decay=-1.0), "model_weight_decay"),
         (dict(ensemble_penalty=1.0), "ensemble_size >= 2"),
+        (dict(model_lr_final=-1e-4), "model_lr_final"),
+        (dict(model_lr_final=float("nan")), "model_lr_final"),
+        (dict(model_lr=1e-3, model_lr_final=2e-3), r"model_lr_final must be in \[0, model_lr"),
     ],
 )
 def test_bad_option_values_are_refused(overrides, match):
@@ -166,6 +170,31 @@ def test_normalisers_are_refitted_every_n_iterations(agent_after_start):
 
 
 # ------------------------------------------------------------------ regularisation
+
+
+def test_cosine_lr_runs_from_start_to_final_over_the_iterations():
+    from et_agent.config import cosine_lr
+
+    assert cosine_lr(1e-3, 1e-4, 0, 5) == cosine_lr(1e-3, 1e-4, 1, 5) == pytest.approx(1e-3)
+    assert cosine_lr(1e-3, 1e-4, 3, 5) == pytest.approx(5.5e-4)  # half way: the mean
+    assert cosine_lr(1e-3, 1e-4, 2, 5) == pytest.approx(1e-4 + 9e-4 * 0.5 * (1 + 2**-0.5))
+    assert cosine_lr(1e-3, 1e-4, 5, 5) == cosine_lr(1e-3, 1e-4, 9, 5) == pytest.approx(1e-4)
+
+
+def test_the_model_learning_rate_follows_its_schedule(agent_after_start):
+    from et_agent.config import cosine_lr
+
+    agent, collector = agent_after_start(model_lr=1e-3, model_lr_final=1e-4)
+    assert agent.iterations == 40 - 12  # the buffer's capacity minus the seed episodes
+    assert agent.model_optimizer.param_groups[0]["lr"] == 1e-3  # pretraining at model_lr
+    for iteration in range(1, 4):
+        agent.train_iteration(collector)
+        expected = cosine_lr(1e-3, 1e-4, iteration, 28)
+        assert agent.model_optimizer.param_groups[0]["lr"] == pytest.approx(expected)
+    assert expected < 1e-3
+    constant, collector = agent_after_start(model_lr=1e-3)
+    constant.train_iteration(collector)
+    assert constant.model_optimizer.param_groups[0]["lr"] == 1e-3
 
 
 def test_weight_decay_trains_the_model_with_adamw(agent_after_start):

@@ -30,7 +30,7 @@ from torch import Tensor
 
 from et_agent import metrics
 from et_agent.buffer import EpisodeBatch, EpisodeBuffer
-from et_agent.config import TrainConfig
+from et_agent.config import TrainConfig, cosine_lr
 from et_agent.device import resolve_device
 from et_agent.imagination import policy_loss
 from et_agent.loop import Collector, Episodes, Stats, TrainingDiverged
@@ -86,6 +86,8 @@ class EpisodeTransformer:
             )
         else:
             self.model_optimizer = torch.optim.Adam(self.model.parameters(), lr=config.model_lr)
+        # iterations of the whole budget (the buffer holds every episode of the run)
+        self.iterations = max(1, (capacity - config.n_seed) // config.n_collect)
         self.buffer = EpisodeBuffer(
             capacity,
             context_dim,
@@ -145,6 +147,15 @@ class EpisodeTransformer:
         every = self.config.refit_normalisers_every
         if every is not None and self.iterations_done % every == 0:
             self.fit_normalisers()
+        if self.config.model_lr_final is not None:
+            lr = cosine_lr(
+                self.config.model_lr,
+                self.config.model_lr_final,
+                self.iterations_done,
+                self.iterations,
+            )
+            for group in self.model_optimizer.param_groups:
+                group["lr"] = lr
         stats = []
         for _ in range(self.config.n_updates):
             batch = self.sample_batch()

@@ -98,6 +98,10 @@ class TrainConfig:
             many iterations (``None``: only once, after the seed phase).
         model_weight_decay: > 0 trains the model with AdamW of this decoupled weight decay
             (0: Adam, as the paper).
+        model_lr_final: the model learning rate's schedule: ``None`` keeps ``model_lr``
+            throughout (the paper); a value anneals it from ``model_lr`` (seed phase and first
+            iteration) to this at the run's last iteration on a half cosine
+            (:func:`cosine_lr`).
         ensemble_penalty: ``lambda`` of the pessimistic policy objective ``mean - lambda *
             std`` over the ensemble's members (needs ``model.ensemble_size > 1``; 0: the mean).
         device: where the agent computes, ``"cpu"``, ``"cuda"`` / ``"cuda:N"`` or ``"auto"``
@@ -132,6 +136,7 @@ class TrainConfig:
     sample_half_life: float | None = None
     refit_normalisers_every: int | None = None
     model_weight_decay: float = 0.0
+    model_lr_final: float | None = None
     ensemble_penalty: float = 0.0
     device: str = "cpu"
 
@@ -212,6 +217,15 @@ class TrainConfig:
             )
         if self.refit_normalisers_every is not None:
             _check_int("refit_normalisers_every", self.refit_normalisers_every, 1)
+        if self.model_lr_final is not None and not (
+            _is_real(self.model_lr_final)
+            and math.isfinite(self.model_lr_final)
+            and 0 <= self.model_lr_final <= self.model_lr
+        ):
+            raise ConfigError(
+                f"TrainConfig.model_lr_final must be in [0, model_lr={self.model_lr}] or None, "
+                f"got {self.model_lr_final!r}"
+            )
         for name in ("model_weight_decay", "ensemble_penalty"):
             value = getattr(self, name)
             if not (_is_real(value) and math.isfinite(value) and value >= 0):
@@ -221,6 +235,13 @@ class TrainConfig:
                 "TrainConfig.ensemble_penalty needs an ensemble: set model.ensemble_size >= 2 "
                 f"(it is {self.model.ensemble_size})"
             )
+
+
+def cosine_lr(start: float, final: float, iteration: int, iterations: int) -> float:
+    """The learning rate at ``iteration`` of ``1..iterations`` on a half cosine from ``start``
+    (iteration 1, and before) to ``final`` (the last iteration)."""
+    progress = min(1.0, max(0, iteration - 1) / max(1, iterations - 1))
+    return final + (start - final) * 0.5 * (1.0 + math.cos(math.pi * progress))
 
 
 class ConfigError(ValueError):
