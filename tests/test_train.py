@@ -89,7 +89,7 @@ def test_the_paper_preset_is_table_1_field_by_field(task):
 
 
 @pytest.mark.parametrize("task", sorted(TABLE_1))
-def test_the_default_preset_differs_from_table_1_only_in_the_world_model(task):
+def test_the_default_preset_differs_from_table_1_only_in_the_model_and_update_schedule(task):
     default, paper = preset(task), preset(task, "paper")
     assert preset(task, "default") == default
     assert (
@@ -98,9 +98,12 @@ def test_the_default_preset_differs_from_table_1_only_in_the_world_model(task):
             model=paper.model,
             model_lr=paper.model_lr,
             policy_return_units=paper.policy_return_units,
+            n_seed=paper.n_seed,
+            n_updates=paper.n_updates,
         )
         == paper
     )
+    assert (paper.n_seed, paper.n_updates, default.n_seed, default.n_updates) == (500, 5, 200, 10)
     assert default.policy_return_units == "normalised"
     assert default.model_lr == 1e-3
     assert default.model == WorldModelConfig(

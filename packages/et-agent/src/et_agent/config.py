@@ -3,10 +3,12 @@
 Every field of :class:`TrainConfig` is a CLI flag of ``et-train`` (tyro), nested ones with a dot:
 ``--trust-region.mean-bound 0.01``. ``preset(task)`` returns the project's default for a task:
 the paper's Table 1 with a smaller, faster-learning world model (:data:`DEFAULT_MODEL`,
-:data:`DEFAULT_MODEL_LR`; evidence in ``benchmarks/results/2026-12-15-et-tuning/``).
+:data:`DEFAULT_MODEL_LR`; evidence in ``benchmarks/results/2026-12-15-et-tuning/``), a shorter
+seed phase and twice the updates per episode (:data:`DEFAULT_SEED_EPISODES`,
+:data:`DEFAULT_UPDATES`; ``benchmarks/results/2026-12-15-et-tuning-2/``).
 ``preset(task, "paper")`` is Table 1 exactly (time patch ``k = 1``, model learning rate 1e-4, no
-gradient clipping). Fields the table does not fix (budget, evaluation and checkpoint cadence)
-have the defaults documented below.
+gradient clipping, 500 seed episodes, 5 updates per episode). Fields the table does not fix
+(budget, evaluation and checkpoint cadence) have the defaults documented below.
 """
 
 from __future__ import annotations
@@ -47,6 +49,12 @@ DEFAULT_MODEL = WorldModelConfig(
 )
 #: The default model learning rate (Table 1: 1e-4), with :data:`DEFAULT_MODEL`.
 DEFAULT_MODEL_LR = 1e-3
+#: The default seed phase and update-to-data ratio (Table 1: 500 seed episodes, 5 updates per
+#: collected episode): chosen on tuning seeds 100/101 (benchmarks/results/2026-12-15-et-tuning-2/
+#: README.md), where 200 seed episodes and 10 updates per episode learned faster per env step
+#: on Reacher5d-sparse and HopperJump-nonmarkov than Table 1's 500 / 5 with the same model.
+DEFAULT_SEED_EPISODES = 200
+DEFAULT_UPDATES = 10
 
 
 @dataclass(frozen=True)
@@ -114,10 +122,10 @@ class TrainConfig:
     seed: int = 0
     env_steps: int = 400_000
     batch_size: int = 64
-    n_seed: int = 500
+    n_seed: int = DEFAULT_SEED_EPISODES
     n_pretrain: int = 1000
     n_collect: int = 1
-    n_updates: int = 5
+    n_updates: int = DEFAULT_UPDATES
     model_lr: float = DEFAULT_MODEL_LR
     policy_lr: float = 1e-4
     ema_decay: float = 0.995
@@ -259,7 +267,7 @@ def _check_int(name: str, value: object, low: int) -> None:
 
 
 # Table 1 of the paper, per task; everything not listed is shared (TrainConfig defaults, except
-# the world model and its learning rate: _PAPER).
+# the world model, its learning rate, the seed phase and the updates per episode: _PAPER).
 _TABLE_1 = {
     "Reacher5d": dict(
         trust_region=TrustRegionConfig(mean_bound=0.05, cov_bound=5e-4, loss_weight=10.0),
@@ -276,10 +284,12 @@ _TABLE_1 = {
 }
 
 
-# Table 1's shared world-model rows where the project's default differs: WorldModelConfig's
-# defaults are the paper's (k = 1, no clipping), the model learning rate is 1e-4; and the policy
-# loss takes R_hat in return units, as Eq. 6 / Listing 1 (issue 15).
-_PAPER = dict(model=WorldModelConfig(), model_lr=1e-4, policy_return_units="paper")
+# Table 1's shared rows where the project's default differs: WorldModelConfig's defaults are the
+# paper's (k = 1, no clipping), the model learning rate is 1e-4, n_seed 500, n_update 5; and the
+# policy loss takes R_hat in return units, as Eq. 6 / Listing 1 (issue 15).
+_PAPER = dict(
+    model=WorldModelConfig(), model_lr=1e-4, policy_return_units="paper", n_seed=500, n_updates=5
+)
 
 
 def task_family(task: str) -> str:
@@ -291,7 +301,8 @@ def preset(task: str, name: Preset = "default", **overrides) -> TrainConfig:
     """The configuration ``name`` for an episodic ``task`` id, with ``overrides``.
 
     ``"paper"`` is the paper's Table 1 for the task's family, field by field; ``"default"`` is
-    the same with :data:`DEFAULT_MODEL` and :data:`DEFAULT_MODEL_LR` (module docstring).
+    the same with :data:`DEFAULT_MODEL`, :data:`DEFAULT_MODEL_LR`, :data:`DEFAULT_SEED_EPISODES`
+    and :data:`DEFAULT_UPDATES` (module docstring).
 
     Raises:
         ValueError: the id is not one of et_envs' episodic ids, or ``name`` not a preset.
