@@ -157,11 +157,11 @@ def _list() -> int:
 
 
 def _report(command: ReportCommand) -> int:
-    from benchmarks.report import write_report
+    from benchmarks.report import ReportInputError, write_report
 
     try:
         path = write_report(command.results, command.out, command.config)
-    except ValueError as error:  # no runs, a run under two roots, a selection without runs
+    except ReportInputError as error:  # no runs, a run under two roots, a selection without runs
         raise UsageError(str(error)) from None
     print(f"report: {path}")
     return 0

@@ -67,6 +67,11 @@ AGGREGATE = "aggregate"
 SCORE_AXIS_FLOOR = -1.0
 
 
+class ReportInputError(ValueError):
+    """Results roots that make no report: no finished runs, a run under two roots, or a
+    method or task selected that has no finished run (the message says which)."""
+
+
 @dataclass(frozen=True)
 class ReportConfig:
     """Report options.
@@ -223,7 +228,7 @@ def load_runs(
     unfinished ones.
 
     Raises:
-        ValueError: a task/method/seed found under two roots, or a method or task that
+        ReportInputError: a task/method/seed found under two roots, or a method or task that
             ``config`` names without a finished run.
     """
     roots = [Path(roots)] if isinstance(roots, str | Path) else [Path(r) for r in roots]
@@ -240,7 +245,7 @@ def load_runs(
                 continue
             name = f"{key[0]}/{key[1]}/seed{key[2]}"
             if key in found:
-                raise ValueError(
+                raise ReportInputError(
                     f"run {name} is under two results roots: {found[key]} and {run_dir}; "
                     "give each run once (select with --methods / --tasks)"
                 )
@@ -255,7 +260,7 @@ def load_runs(
     ):
         missing = sorted(set(wanted) - have)
         if missing:
-            raise ValueError(
+            raise ReportInputError(
                 f"no finished runs of {kind}(s) {missing} under {[str(r) for r in roots]}; "
                 f"found: {sorted(have)}"
             )
@@ -421,7 +426,7 @@ def build_report(roots: Path | Sequence[Path], config: ReportConfig) -> Report:
     roots = [Path(roots)] if isinstance(roots, str | Path) else [Path(r) for r in roots]
     runs, unfinished = load_runs(roots, config)
     if not runs:
-        raise ValueError(
+        raise ReportInputError(
             f"{', '.join(map(str, roots))}: no finished runs (a run directory with a "
             f"'{DONE}' marker)"
         )
@@ -694,7 +699,14 @@ def _figures(report: Report, out: Path, palette: dict) -> dict[str, str]:
         ax.legend()
         figures["performance_profile"] = _save(fig, out / "performance_profile.png")
     if report.pairs:
-        pairs = {f"{report.config.reference},{m}": p.improvement for m, p in report.pairs.items()}
+        # rliable splits each key at its comma: labels with overrides may hold commas
+        def plain(label: str) -> str:
+            return label.replace(",", ";")
+
+        pairs = {
+            f"{plain(report.config.reference)},{plain(m)}": p.improvement
+            for m, p in report.pairs.items()
+        }
         ax = plot_utils.plot_probability_of_improvement(
             {k: np.array([e.point]) for k, e in pairs.items()},
             {k: np.array([[e.low], [e.high]]) for k, e in pairs.items()},

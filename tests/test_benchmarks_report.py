@@ -313,12 +313,17 @@ def test_runs_with_overrides_are_their_own_method_labelled_by_them(results, tmp_
     shutil.copytree(results / REACHER / "ppo", ablation / REACHER / "et")
     for config_path in (ablation / REACHER / "et").glob("seed*/config.json"):
         data = json.loads(config_path.read_text())
-        data["spec"] |= {"method": "et", "overrides": {"update": "entropy-backprop"}}
+        data["spec"] |= {"method": "et", "overrides": {"update": "entropy-backprop", "n_seed": 3}}
         config_path.write_text(json.dumps(data))
-    label = "et[update=entropy-backprop]"
-    report = build_report(
-        [results, ablation], dataclasses.replace(CONFIG, methods=("et", label), tasks=(REACHER,))
-    )
+    label = "et[n_seed=3, update=entropy-backprop]"
+    config = dataclasses.replace(CONFIG, methods=("et", label), tasks=(REACHER,))
+    report = build_report([results, ablation], config)
     assert report.runs[REACHER] == {"et": list(SEEDS), label: list(SEEDS)}
     assert report.final_scores[REACHER][label].point == pytest.approx(0.2, abs=0.011)
     assert report.pairs[label].improvement.point == 1.0
+    # a label with a comma as the reference and in the probability-of-improvement figure
+    text = write_report(
+        [results, ablation], tmp_path / "out", dataclasses.replace(config, reference=label)
+    ).read_text()
+    assert f"## Budget-matched comparison with {label}" in text
+    assert (tmp_path / "out" / "probability_of_improvement.png").exists()
