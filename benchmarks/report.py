@@ -1,7 +1,9 @@
 """The report of one or more results directories: IQM with stratified-bootstrap CIs,
 curves, budget-matched comparisons, profiles.
 
-Only finished runs (``done`` marker) count; unfinished ones are listed. A run with
+Only finished runs (``done`` marker) count; unfinished ones are listed. A root may be any
+folder above run folders (``<task>/<method>/seed<k>``), e.g. one method's folder of an older
+study. A run with
 hyperparameter overrides is its own method, labelled by them (:func:`method_label`, e.g.
 ``et[update=entropy-backprop]``), so an ablation's runs sit beside the method's own. Several
 results roots make one report (e.g. a new method's runs beside an older study's baselines); a
@@ -40,6 +42,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -221,6 +224,17 @@ def method_label(spec: dict[str, Any]) -> str:
     return f"{spec['method']}[{shown}]"
 
 
+def run_dirs(root: Path) -> list[Path]:
+    """The run folders (``seed<k>`` with a ``config.json``) at any depth under ``root``, or
+    ``root`` itself if it is one: a results root, a task's or a method's folder inside it, or
+    a folder of several roots (an ablation's root inside a study's)."""
+    if re.fullmatch(r"seed\d+", root.name) and (root / CONFIG).is_file():
+        return [root]
+    return sorted(
+        path.parent for path in root.rglob(CONFIG) if re.fullmatch(r"seed\d+", path.parent.name)
+    )
+
+
 def load_runs(
     roots: Path | Sequence[Path], config: ReportConfig | None = None
 ) -> tuple[list[Run], list[str]]:
@@ -235,9 +249,8 @@ def load_runs(
     config = ReportConfig() if config is None else config
     runs, unfinished, found = [], [], {}
     for root in roots:
-        for config_path in sorted(root.glob(f"*/*/seed*/{CONFIG}")):
-            run_dir = config_path.parent
-            spec = json.loads(config_path.read_text())["spec"]
+        for run_dir in run_dirs(root):
+            spec = json.loads((run_dir / CONFIG).read_text())["spec"]
             key = (spec["task"], method_label(spec), int(spec["seed"]))
             if (config.methods and key[1] not in config.methods) or (
                 config.tasks and key[0] not in config.tasks

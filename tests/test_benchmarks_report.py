@@ -241,6 +241,10 @@ def test_several_roots_make_one_report_and_select_methods_and_tasks(results, rep
         build_report([first, second], dataclasses.replace(CONFIG, methods=("et", "sac")))
     with pytest.raises(ValueError, match="under two results roots"):
         build_report([results, first], CONFIG)
+    # a method's folder of an older study as a root; a folder of roots finds them all
+    one_method = build_report([first, second / REACHER / "ppo"], CONFIG)
+    assert one_method.runs[REACHER] == {"et": list(SEEDS), "ppo": list(SEEDS)}
+    assert build_report(tmp_path, CONFIG).final_scores == report.final_scores
 
 
 def test_threshold_ratio_interval_matches_the_resampling_distribution(tmp_path):
