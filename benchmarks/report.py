@@ -19,7 +19,8 @@ Statistics follow Agarwal et al. (2021) through rliable, on the scores of
   tasks;
 - sample-efficiency curves: each run's score carried forward from its last evaluation at or
   before each point of a grid of ``points`` env-step counts from 0 to the task's largest
-  budget; per method, IQM +- CI up to its smallest budget;
+  budget, plus every run's last evaluation (each curve ends at its budget); per method,
+  IQM +- CI up to its smallest budget;
 - env steps to threshold: for each of ``thresholds``, the first grid point where a method's
   IQM curve reaches it, and per baseline the ratio baseline / reference (``"not reached"`` and
   lower bounds where a curve never gets there) with a 95% percentile CI from resampling each
@@ -459,9 +460,9 @@ def build_report(roots: Path | Sequence[Path], config: ReportConfig) -> Report:
         }
         report.final_scores[task], report.final_returns[task] = {}, {}
         report.final_metrics[task] = {}
-        grid = np.linspace(
-            0, max(r.progress["env_steps"].iloc[-1] for r in task_runs), config.points
-        )
+        budgets = [float(r.progress["env_steps"].iloc[-1]) for r in task_runs]
+        # the grid holds every run's last evaluation, so each curve ends at its budget
+        grid = np.union1d(np.linspace(0, max(budgets), config.points), budgets)
         report.curves[task] = {}
         curve_data[task] = (grid, {})
         for method in report.runs[task]:

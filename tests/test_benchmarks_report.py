@@ -296,6 +296,10 @@ def test_budget_matched_comparison_uses_the_pairs_tasks_and_common_budget(tmp_pa
     assert (estimate.point, estimate.low, estimate.high) == pytest.approx(direct(et, iqm))
     assert pair.improvement.point == 1.0
     assert report.pairs["ppo"].tasks == [REACHER] and report.pairs["ppo"].env_steps == 4000.0
+    # the short method's curve ends at its budget, also where the grid does not hold it
+    coarse = build_report(root, dataclasses.replace(CONFIG, points=7, reps=20))
+    assert 4000.0 not in np.linspace(0, 10_000, 7)
+    assert coarse.curves[REACHER]["et"].env_steps[-1] == 4000.0
     text = write_report(root, tmp_path / "out", CONFIG).read_text()
     assert "## Budget-matched comparison with et" in text
     assert f"| bb-trpl | {BOX}, {REACHER} | 4,000 | 5 / 5 |" in text
