@@ -3,9 +3,11 @@ curves, budget-matched comparisons, profiles.
 
 Only finished runs (``done`` marker) count; unfinished ones are listed. A root may be any
 folder above run folders (``<task>/<method>/seed<k>``), e.g. one method's folder of an older
-study. A run with
-hyperparameter overrides is its own method, labelled by them (:func:`method_label`, e.g.
-``et[update=entropy-backprop]``), so an ablation's runs sit beside the method's own. Several
+study. Where the report has runs of one method with different hyperparameter overrides,
+each variant is its own method, labelled by its overrides (:func:`method_label`, e.g.
+``et[update=entropy-backprop]``; runs without overrides keep the plain name), so an
+ablation's runs sit beside the method's own; a method whose runs all share their overrides
+keeps its plain name. Several
 results roots make one report (e.g. a new method's runs beside an older study's baselines); a
 task/method/seed found under two roots is an error. ``ReportConfig.methods`` / ``tasks``
 select runs (by label).
@@ -248,26 +250,33 @@ def load_runs(
     """
     roots = [Path(roots)] if isinstance(roots, str | Path) else [Path(r) for r in roots]
     config = ReportConfig() if config is None else config
+    specs = [
+        (run_dir, json.loads((run_dir / CONFIG).read_text())["spec"])
+        for root in roots
+        for run_dir in run_dirs(root)
+    ]
+    specs = [(d, spec) for d, spec in specs if not config.tasks or spec["task"] in config.tasks]
+    variants: dict[str, set[str]] = {}
+    for _, spec in specs:
+        variants.setdefault(spec["method"], set()).add(method_label(spec))
     runs, unfinished, found = [], [], {}
-    for root in roots:
-        for run_dir in run_dirs(root):
-            spec = json.loads((run_dir / CONFIG).read_text())["spec"]
-            key = (spec["task"], method_label(spec), int(spec["seed"]))
-            if (config.methods and key[1] not in config.methods) or (
-                config.tasks and key[0] not in config.tasks
-            ):
-                continue
-            name = f"{key[0]}/{key[1]}/seed{key[2]}"
-            if key in found:
-                raise ReportInputError(
-                    f"run {name} is under two results roots: {found[key]} and {run_dir}; "
-                    "give each run once (select with --methods / --tasks)"
-                )
-            found[key] = run_dir
-            if not (run_dir / DONE).exists():
-                unfinished.append(name)
-                continue
-            runs.append(_load_run(run_dir, *key))
+    for run_dir, spec in specs:
+        # a method's runs are told apart by their overrides only where these differ
+        label = method_label(spec) if len(variants[spec["method"]]) > 1 else spec["method"]
+        key = (spec["task"], label, int(spec["seed"]))
+        if config.methods and label not in config.methods:
+            continue
+        name = f"{key[0]}/{key[1]}/seed{key[2]}"
+        if key in found:
+            raise ReportInputError(
+                f"run {name} is under two results roots: {found[key]} and {run_dir}; "
+                "give each run once (select with --methods / --tasks)"
+            )
+        found[key] = run_dir
+        if not (run_dir / DONE).exists():
+            unfinished.append(name)
+            continue
+        runs.append(_load_run(run_dir, *key))
     for kind, wanted, have in (
         ("method", config.methods, {r.method for r in runs}),
         ("task", config.tasks, {r.task for r in runs}),

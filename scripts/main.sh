@@ -7,5 +7,5 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup-env.sh
 export MUJOCO_GL=${MUJOCO_GL:-egl}
-.venv/bin/et-train --task ET/Reacher5d-sparse-episodic-v0 --env-steps 260000 \
+.venv/bin/et-train --task ET/Reacher5d-sparse-episodic-v0 --env-steps 200000 \
   --eval-every 100 --out runs/main --resume "$@"

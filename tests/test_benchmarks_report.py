@@ -305,7 +305,7 @@ def test_budget_matched_comparison_uses_the_pairs_tasks_and_common_budget(tmp_pa
     assert f"| bb-trpl | {BOX}, {REACHER} | 4,000 | 5 / 5 |" in text
 
 
-def test_runs_with_overrides_are_their_own_method_labelled_by_them(results, tmp_path):
+def test_runs_with_other_overrides_are_their_own_method_labelled_by_them(results, tmp_path):
     import shutil
 
     from benchmarks.report import method_label
@@ -335,3 +335,5 @@ def test_runs_with_overrides_are_their_own_method_labelled_by_them(results, tmp_
     ).read_text()
     assert f"## Budget-matched comparison with {label}" in text
     assert (tmp_path / "out" / "probability_of_improvement.png").exists()
+    # alone, the ablation's runs share their overrides: the plain method name
+    assert build_report(ablation, CONFIG).runs[REACHER] == {"et": list(SEEDS)}
