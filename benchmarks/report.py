@@ -633,9 +633,11 @@ def threshold_ratio(report: Report, threshold: float, name: str, method: str) ->
 
 
 def ratio_interval_text(report: Report, threshold: float, name: str, method: str) -> str:
-    """The 95% CI of ``threshold_ratio`` as text (empty where there is none)."""
+    """The 95% CI of ``threshold_ratio`` as text (empty where there is none, or where the
+    reference's own curve does not reach the threshold and the ratio has no point value)."""
     low, high = report.ratio_intervals.get(threshold, {}).get(name, {}).get(method, (None, None))
-    if low is None or math.isnan(low):
+    reached = report.steps_to_threshold[threshold][name].get(report.config.reference)
+    if low is None or math.isnan(low) or not reached:
         return ""
     return f"[{low:.3g}, {high:.3g}]"
 

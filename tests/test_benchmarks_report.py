@@ -13,7 +13,13 @@ from rliable import metrics
 
 from benchmarks import provenance
 from benchmarks.recorder import progress_columns
-from benchmarks.report import ReportConfig, build_report, threshold_ratio, write_report
+from benchmarks.report import (
+    ReportConfig,
+    build_report,
+    ratio_interval_text,
+    threshold_ratio,
+    write_report,
+)
 from benchmarks.scores import REFERENCE_RETURNS
 from benchmarks.tasks import get_task
 
@@ -269,9 +275,15 @@ def test_threshold_ratio_interval_matches_the_resampling_distribution(tmp_path):
     assert np.mean(steps == 3000.0) == pytest.approx(0.25, abs=0.03)
     text = write_report(root, tmp_path / "out", config).read_text()
     assert f"| {REACHER} | bb-trpl | 6000 | 6 | [2, 6] |" in text
-    never = build_report(root, dataclasses.replace(config, thresholds=(0.5, 2.0)))
+    never = build_report(root, dataclasses.replace(config, thresholds=(0.5, 2.0), reps=200))
     low, high = never.ratio_intervals[2.0][REACHER]["bb-trpl"]
     assert math.isnan(low) and math.isnan(high)  # neither reaches 2.0 in any replicate
+    # a reference that never reaches it: no ratio, so no CI (its replicates' ratios are 0)
+    write_run(root, REACHER, "ppo", 0, np.full(len(STEPS), 0.3))
+    low_reference = build_report(root, dataclasses.replace(config, reference="ppo", reps=200))
+    assert low_reference.ratio_intervals[0.5][REACHER]["et"] == (0.0, 0.0)
+    assert ratio_interval_text(low_reference, 0.5, REACHER, "et") == ""
+    assert ratio_interval_text(report, 0.5, REACHER, "bb-trpl") == "[2, 6]"
 
 
 def test_budget_matched_comparison_uses_the_pairs_tasks_and_common_budget(tmp_path):
