@@ -1,14 +1,16 @@
 """Fuzz the env suite with extreme inputs and count what comes back (a check, not a test).
 
 Episodic ids: ``--episodes`` episodes each with extreme MP weights (:func:`extreme_weights`:
-magnitudes ``10^U(lo, 308.25)`` up to the largest float, per-weight or shared signs). Step ids:
+magnitudes ``10^U(lo, 308.25)`` up to the largest float, per-weight or shared signs), once per
+movement primitive of ``--mps`` (ProMP and ProDMP by default). Step ids:
 ``--steps`` steps each with actions far outside the action box (they are clipped) and random
 resets. Every return, observation and ``info`` array must be finite, an episode whose desired
 trajectory or PD feedforward is not finite must be flagged ``info["unstable"]``, nothing may
 raise, and nothing may be written into the working directory (MuJoCo's ``MUJOCO_LOG.TXT``); the
 run prints the counts and exits 1 if any of that failed.
 
-    python -m benchmarks.fuzz_envs [--episodes 2000] [--steps 20000] [--out FILE.md]
+    python -m benchmarks.fuzz_envs [--episodes 2000] [--steps 20000] [--mps promp prodmp]
+        [--out FILE.md]
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ import numpy as np
 import et_envs
 from benchmarks.provenance import command_line, header
 from et_agent.checkpoint import write_text_atomic
+from et_envs.movement import MOVEMENT_PRIMITIVES
 
 HUGE = np.finfo(np.float64).max
 
@@ -44,10 +47,11 @@ def all_finite(ret: float, obs: np.ndarray, info: dict) -> bool:
     return all(np.isfinite(np.asarray(value, dtype=np.float64)).all() for value in values)
 
 
-def trajectory_finite(env, weights: np.ndarray, q0: np.ndarray) -> bool:
-    """Whether the episodic env's desired trajectory and PD feedforward for ``weights`` are."""
+def trajectory_finite(env, weights: np.ndarray, q0: np.ndarray, qd0: np.ndarray) -> bool:
+    """Whether the episodic env's desired trajectory (from the start ``q0``, ``qd0``) and PD
+    feedforward for ``weights`` are."""
     with np.errstate(over="ignore", invalid="ignore"):
-        q_des, qd_des = env.promp.trajectory(weights, q0)
+        q_des, qd_des = env.mp.trajectory(weights, q0, qd0)
         feedforward = env.controller.feedforward(q_des, qd_des)
     return all(np.isfinite(x).all() for x in (q_des, qd_des, feedforward))
 
@@ -63,14 +67,15 @@ def probe(env, action, label: str) -> tuple[bool, dict, bool]:
     return all_finite(ret, obs, info), info, terminated or truncated
 
 
-def fuzz(env_id: str, n: int, seed: int) -> dict[str, int]:
-    """Counts over ``n`` extreme-weight episodes (episodic id) or extreme-action steps (step id).
+def fuzz(env_id: str, n: int, seed: int, mp: str = "promp") -> dict[str, int]:
+    """Counts over ``n`` extreme-weight episodes (episodic id, on movement primitive ``mp``) or
+    extreme-action steps (step id; ``mp`` unused).
 
     Keys: ``episodes``, ``unstable``, ``bad``, and ``non-finite trajectory`` (episodic ids: the
     desired trajectory or PD feedforward was not finite) or ``steps`` (step-based ids).
     """
-    env = gymnasium.make(env_id).unwrapped
     episodic = env_id in et_envs.EPISODIC_IDS
+    env = (gymnasium.make(env_id, mp=mp) if episodic else gymnasium.make(env_id)).unwrapped
     rng = np.random.default_rng(seed)
     extra = "non-finite trajectory" if episodic else "steps"
     counts = dict.fromkeys(["episodes", "unstable", extra, "bad"], 0)
@@ -80,8 +85,8 @@ def fuzz(env_id: str, n: int, seed: int) -> dict[str, int]:
         action = extreme_weights(rng, env.action_space.shape, lo)
         ok, info, ended = probe(env, action, f"{env_id}: {'episode' if episodic else 'step'} {k}")
         if episodic:
-            q0 = info.get("initial_position")
-            finite_trajectory = q0 is None or trajectory_finite(env, action, q0)
+            q0, qd0 = info.get("initial_position"), info.get("initial_velocity")
+            finite_trajectory = q0 is None or trajectory_finite(env, action, q0, qd0)
             counts[extra] += not finite_trajectory
             ok = ok and (finite_trajectory or info["unstable"])
         else:
@@ -119,7 +124,9 @@ def render(
         "",
     ]
     for episodic in (True, False):
-        chosen = [(i, counts) for i, counts in rows if (i in et_envs.EPISODIC_IDS) == episodic]
+        chosen = [
+            (i, counts) for i, counts in rows if (i.split()[0] in et_envs.EPISODIC_IDS) == episodic
+        ]
         if not chosen:
             continue
         keys = list(chosen[0][1])
@@ -139,6 +146,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=20000, help="steps per step-based id")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--ids", nargs="+", default=list(et_envs.ENV_IDS), choices=et_envs.ENV_IDS)
+    parser.add_argument(
+        "--mps",
+        nargs="+",
+        default=list(MOVEMENT_PRIMITIVES),
+        choices=list(MOVEMENT_PRIMITIVES),
+        help="movement primitives of the episodic ids",
+    )
     parser.add_argument("--out", type=Path, default=None, help="also write the report here")
     args = parser.parse_args(argv)
     warnings.filterwarnings("ignore", category=UserWarning)  # gymnasium's checker on NaN-free
@@ -152,10 +166,13 @@ def main(argv: list[str] | None = None) -> int:
         os.chdir(scratch)  # an empty working directory: MuJoCo would put its log here
         try:
             for env_id in args.ids:
-                n = args.episodes if env_id in et_envs.EPISODIC_IDS else args.steps
-                counts = fuzz(env_id, n, args.seed)
-                rows.append((env_id, counts))
-                print(f"{env_id}: {counts}", flush=True)
+                episodic = env_id in et_envs.EPISODIC_IDS
+                for mp in args.mps if episodic else [None]:
+                    n = args.episodes if episodic else args.steps
+                    counts = fuzz(env_id, n, args.seed, mp or "promp")
+                    label = f"{env_id} mp={mp}" if episodic else env_id
+                    rows.append((label, counts))
+                    print(f"{label}: {counts}", flush=True)
             leftovers = sorted(os.listdir(scratch))
         finally:
             os.chdir(cwd)

@@ -37,10 +37,11 @@ def test_largest_float_weights_end_unstable_with_the_penalty(env_id, sign):
     assert info.get("is_success", False) is False
 
 
+@pytest.mark.parametrize("mp, n", [("promp", N_FUZZ), ("prodmp", N_FUZZ // 2)])
 @pytest.mark.parametrize("env_id", EPISODIC_IDS)
-def test_fuzz_extreme_weights_always_finite_and_flagged(env_id):
-    counts = fuzz(env_id, N_FUZZ, seed=0)
-    assert counts["episodes"] == N_FUZZ and counts["bad"] == 0
+def test_fuzz_extreme_weights_always_finite_and_flagged(env_id, mp, n):
+    counts = fuzz(env_id, n, seed=0, mp=mp)
+    assert counts["episodes"] == n and counts["bad"] == 0
     assert counts["unstable"] >= counts["non-finite trajectory"]
 
 
@@ -161,6 +162,7 @@ def test_fuzz_script_reports_counts_and_leaves_the_cwd_clean(tmp_path, capsys):
     ids = ["ET/Reacher5d-dense-v0", REACHER]
     assert fuzz_main(["--episodes", "3", "--steps", "5", "--ids", *ids, "--out", str(out)]) == 0
     report = out.read_text()
-    assert "| ET/Reacher5d-dense-episodic-v0 | 3 | " in report
+    assert "| ET/Reacher5d-dense-episodic-v0 mp=promp | 3 | " in report
+    assert "| ET/Reacher5d-dense-episodic-v0 mp=prodmp | 3 | " in report
     assert "| ET/Reacher5d-dense-v0 | 0 | 0 | 5 | 0 |" in report
     assert "working directory: none" in report and "- command:" in report
