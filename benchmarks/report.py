@@ -276,7 +276,7 @@ def load_runs(
         if not (run_dir / DONE).exists():
             unfinished.append(name)
             continue
-        runs.append(_load_run(run_dir, *key))
+        runs.append(_load_run(run_dir, *key, env_steps=int(spec["env_steps"])))
     for kind, wanted, have in (
         ("method", config.methods, {r.method for r in runs}),
         ("task", config.tasks, {r.task for r in runs}),
@@ -290,12 +290,11 @@ def load_runs(
     return runs, unfinished
 
 
-def _load_run(run_dir: Path, task: str, method: str, seed: int) -> Run:
-    spec = json.loads((run_dir / CONFIG).read_text())["spec"]
+def _load_run(run_dir: Path, task: str, method: str, seed: int, env_steps: int) -> Run:
     progress = pd.read_csv(run_dir / "progress.csv", float_precision="round_trip")
     progress = progress.sort_values("env_steps")
     progress["score"] = scores(get_task(task), progress["eval_return"], progress["eval_success"])
-    return Run(task, method, seed, int(spec["env_steps"]), progress.reset_index(drop=True))
+    return Run(task, method, seed, env_steps, progress.reset_index(drop=True))
 
 
 # ------------------------------------------------------------------------------ statistics
