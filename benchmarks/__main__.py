@@ -3,7 +3,7 @@
     python -m benchmarks run --methods bb-trpl ppo --tasks Reacher5d-dense --seeds 0 1 2 \\
         --env-steps 200000 [--eval-every 10000] [--eval-episodes 10] [--results DIR] \\
         [--set bb-trpl.episodes_per_iteration=38] [--workers N] [--executor local|ray] \\
-        [--ray-address ADDR] [--time-limit SECONDS] [--threads N]
+        [--ray-address ADDR] [--time-limit SECONDS] [--plateau WINDOW MIN_GAIN] [--threads N]
     python -m benchmarks run --sweep benchmarks/sweeps/example.toml [--workers N] ...
     python -m benchmarks report RESULTS_DIR [RESULTS_DIR ...] --out DIR [--reference et]
         [--threshold 0.5 ...] [--methods et bb-trpl] [--tasks Reacher5d-sparse ...]
@@ -54,6 +54,9 @@ class RunCommand:
     """env steps between evaluations; None: env steps / 20"""
     eval_episodes: int | None = None
     """episodes per evaluation; None: 10"""
+    plateau: tuple[int, float] | None = None
+    """WINDOW MIN_GAIN: finish a run once its mean score over the last WINDOW env steps is
+    less than MIN_GAIN above the WINDOW before (benchmarks/plateau.py); None: at its budget"""
     assignments: Annotated[
         tuple[str, ...],
         tyro.conf.UseAppendAction,
@@ -98,15 +101,18 @@ class UsageError(ValueError):
 
 def sweep_of(command: RunCommand):
     """The :class:`benchmarks.sweep.Sweep` and results root ``command`` names."""
+    from benchmarks.plateau import Plateau
     from benchmarks.sweep import Sweep, from_toml, pairs_by_method, parse_assignment
 
     fields = [f.name for f in dataclasses.fields(Sweep) if f.name != "overrides"]
     given = {name: getattr(command, name) for name in fields if getattr(command, name) is not None}
+    if "plateau" in given:
+        given["plateau"] = Plateau(*given["plateau"])
     if command.sweep is not None:
         if given or command.assignments:
             raise UsageError(
                 "--sweep FILE holds the whole sweep; do not combine it with "
-                "--methods, --tasks, --seeds, --env-steps, --eval-* or --set"
+                "--methods, --tasks, --seeds, --env-steps, --eval-*, --plateau or --set"
             )
         sweep, results = from_toml(command.sweep)
         return sweep, command.results or results or DEFAULT_RESULTS
@@ -189,6 +195,7 @@ def _run(command: RunCommand) -> int:
             workers=command.workers,
             ray_address=command.ray_address,
             time_limit=command.time_limit,
+            plateau=sweep.plateau,
             threads=command.threads,
         )
     except KeyboardInterrupt:

@@ -37,6 +37,7 @@ from multiprocessing.connection import wait
 from pathlib import Path
 
 from benchmarks import provenance
+from benchmarks.plateau import Plateau
 from benchmarks.runner import DONE, RunOutcome, execute
 from benchmarks.spec import RunSpec, check_count, check_time_limit
 
@@ -87,6 +88,7 @@ def run_sweep(
     workers: int | None = None,
     ray_address: str | None = None,
     time_limit: float | None = None,
+    plateau: Plateau | None = None,
     threads: int | None = None,
     echo: Callable[[str], None] = print,
 ) -> list[RunOutcome]:
@@ -101,6 +103,8 @@ def run_sweep(
         ray_address: the Ray cluster to connect to (``ray`` only); None starts a local one.
         time_limit: each run stops at its first checkpoint after this many seconds of its
             attempt (status ``interrupted``; rerun the sweep to continue).
+        plateau: each run also finishes at the first evaluation that meets this rule
+            (:mod:`benchmarks.plateau`; None: every run goes to its budget).
         threads: torch threads per run; default 1 with more than one local worker and on Ray,
             else torch's default (all cores).
         echo: where progress lines go.
@@ -113,7 +117,7 @@ def run_sweep(
     check_count("run_sweep", "workers", workers)
     if threads is not None:
         check_count("run_sweep", "threads", threads)
-    time_limit = check_time_limit(time_limit)
+    stop = {"time_limit": check_time_limit(time_limit), "plateau": plateau}  # execute()'s
     if threads is None and (executor == "ray" or workers > 1):
         threads = 1
     root = Path(root).resolve()
@@ -132,9 +136,9 @@ def run_sweep(
     )
     if todo:
         if executor == "local":
-            _run_local(todo, root, workers, commit, time_limit, threads, progress)
+            _run_local(todo, root, workers, commit, stop, threads, progress)
         else:
-            _run_ray(todo, root, workers, ray_address, commit, time_limit, threads, progress)
+            _run_ray(todo, root, workers, ray_address, commit, stop, threads, progress)
     failed = [o for o in progress.outcomes if o.status == "failed"]
     for outcome in failed:
         echo(
@@ -181,11 +185,11 @@ def _die_with_parent(alive) -> None:
     threading.Thread(target=watch, name="parent-watchdog", daemon=True).start()
 
 
-def _child(spec, root, commit, threads, time_limit, pipe, alive) -> None:
+def _child(spec, root, commit, threads, stop, pipe, alive) -> None:
     _die_with_parent(alive)
     # a sweep started as a background job inherits SIGINT ignored; the worker must still stop
     signal.signal(signal.SIGINT, signal.default_int_handler)
-    pipe.send(execute(spec, Path(root), commit=commit, threads=threads, time_limit=time_limit))
+    pipe.send(execute(spec, Path(root), commit=commit, threads=threads, **stop))
     pipe.close()
 
 
@@ -203,7 +207,7 @@ def _received(reader) -> RunOutcome | None:
         return None
 
 
-def _run_local(specs, root, workers, commit, time_limit, threads, progress: SweepProgress) -> None:
+def _run_local(specs, root, workers, commit, stop, threads, progress: SweepProgress) -> None:
     context = _context()
     queue = list(specs)
     running: dict = {}  # sentinel -> (process, reader, alive, spec, start)
@@ -216,7 +220,7 @@ def _run_local(specs, root, workers, commit, time_limit, threads, progress: Swee
                 process = context.Process(
                     target=_child,
                     name=spec.name,
-                    args=(spec, str(root), commit, threads, time_limit, writer, watched),
+                    args=(spec, str(root), commit, threads, stop, writer, watched),
                 )
                 process.start()
                 writer.close()
@@ -253,11 +257,11 @@ def _run_local(specs, root, workers, commit, time_limit, threads, progress: Swee
         raise
 
 
-def _ray_execute(spec, root, commit, threads, time_limit) -> RunOutcome:
-    return execute(spec, Path(root), commit=commit, threads=threads, time_limit=time_limit)
+def _ray_execute(spec, root, commit, threads, stop) -> RunOutcome:
+    return execute(spec, Path(root), commit=commit, threads=threads, **stop)
 
 
-def _run_ray(specs, root, workers, address, commit, time_limit, threads, progress) -> None:
+def _run_ray(specs, root, workers, address, commit, stop, threads, progress) -> None:
     import ray
 
     if address is None:
@@ -267,7 +271,7 @@ def _run_ray(specs, root, workers, address, commit, time_limit, threads, progres
     try:
         task = ray.remote(num_cpus=1, max_retries=0)(_ray_execute)
         refs = {
-            task.remote(spec, str(root), commit, threads, time_limit): (spec, time.monotonic())
+            task.remote(spec, str(root), commit, threads, stop): (spec, time.monotonic())
             for spec in specs
         }
         progress.running = len(refs)  # submitted: Ray decides what runs when

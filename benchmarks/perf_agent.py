@@ -31,6 +31,13 @@ Sections (``--section``, default: all of ``SECTIONS``), each written to
     python -m benchmarks.perf_agent --section iteration [--task ...] [--presets default paper]
         [--episodes 500] [--iterations 10] [--threads 1] [--device cpu]
 
+- ``memory``: resident memory of the ``default`` preset's loop on ``--task`` at the quarters of
+  ``--iterations`` iterations after ``--episodes`` seed episodes, with no log row in between
+  (as the harness's ``et`` runs between two evaluations), and its growth per iteration.
+
+    python -m benchmarks.perf_agent --section memory [--task ...] [--episodes 50]
+        [--iterations 200] [--threads 1]
+
 To add a section: write ``def my_section(args) -> str`` returning a markdown body and register
 it in ``SECTIONS`` with its title.
 """
@@ -38,6 +45,7 @@ it in ``SECTIONS`` with its title.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import statistics
 import time
 from collections.abc import Callable
@@ -351,10 +359,69 @@ def iteration_section(args: argparse.Namespace) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _rss_mib() -> float:
+    """This process's resident memory in MiB (Linux: ``/proc/self/statm``)."""
+    import os
+
+    try:
+        pages = int(Path("/proc/self/statm").read_text().split()[1])
+    except OSError as error:
+        raise RuntimeError(f"the memory section needs Linux's /proc ({error})") from error
+    return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def memory_section(args: argparse.Namespace) -> str:
+    """Resident memory of the ``default`` preset's loop on ``--task`` over ``--iterations``
+    iterations after ``--episodes`` seed episodes, driven as the harness drives it between two
+    evaluations: no log row, so the loop's statistics log keeps every update's statistics."""
+    from et_agent.config import preset
+    from et_agent.train import build
+
+    torch.set_num_threads(args.threads[0])
+    episodes = args.episodes + args.iterations + 1
+    config = preset(args.task, "default", seed=100, n_seed=args.episodes, threads=1)
+    horizon = gymnasium_horizon(args.task)
+    loop, _ = build(dataclasses.replace(config, env_steps=episodes * horizon))
+    marks = sorted({max(1, args.iterations * quarter // 4) for quarter in range(5)})
+    rows: list[tuple[int, float, int]] = []
+
+    def after(loop) -> None:
+        if loop.iteration in marks:
+            rows.append((loop.iteration, _rss_mib(), len(loop.log)))
+
+    loop.run(lambda loop: loop.iteration >= args.iterations, after)
+    (first, rss_first, _), (last, rss_last, _) = rows[0], rows[-1]
+    growth = (rss_last - rss_first) / max(1, last - first)
+    lines = [
+        f"{args.task}, `default` preset, {args.episodes} seed episodes, then "
+        f"{args.iterations} iterations ({config.n_updates} model + policy updates each) with no "
+        f"log row in between; {args.threads[0]} torch thread(s).",
+        "",
+        "| iteration | resident memory, MiB | statistics kept |",
+        "|---:|---:|---:|",
+        *(f"| {i} | {rss:,.0f} | {entries:,} |" for i, rss, entries in rows),
+        "",
+        f"Growth from iteration {first} to {last}: **{growth:.2f} MiB per iteration**.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def gymnasium_horizon(task: str) -> int:
+    """Control steps per episode ``T`` of the episodic id ``task``."""
+    import gymnasium
+
+    env = gymnasium.make(task)
+    try:
+        return env.unwrapped.mp.T
+    finally:
+        env.close()
+
+
 SECTIONS: dict[str, tuple[str, Callable[[argparse.Namespace], str]]] = {
     "projections": ("Trust-region projections: forward + backward time", projections_section),
     "world-model": ("World model: speed and accuracy per time patch", world_model_section),
     "iteration": ("et-train: one iteration by phase", iteration_section),
+    "memory": ("et loop: resident memory between two evaluations", memory_section),
 }
 
 

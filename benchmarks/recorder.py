@@ -6,8 +6,10 @@ latest checkpoint if there is one (:meth:`Recorder.restore`), calls :meth:`Recor
 grows. The recorder evaluates when the count crosses a multiple of ``spec.eval_every`` or
 reaches the budget, appends the row to ``progress.csv``, saves the checkpoint, and stops the
 run with :class:`RunInterrupted` once the attempt's time limit (``run.time_limit``) has
-passed. Evaluation rows and checkpoints are therefore aligned: on resume, rows after the
-checkpoint (written before a crash) are dropped and redone.
+passed, or with :class:`RunPlateaued` once the run's plateau rule (``run.plateau``,
+:mod:`benchmarks.plateau`) says its score has stopped rising. Evaluation rows and
+checkpoints are therefore aligned: on resume, rows after the checkpoint (written before a
+crash) are dropped and redone.
 
 Files in the run directory:
 
@@ -29,6 +31,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from benchmarks.evaluation import COLUMNS
+from benchmarks.scores import scores
 from benchmarks.spec import Run
 from benchmarks.tasks import Task
 from et_agent.checkpoint import write_text_atomic
@@ -40,6 +43,10 @@ _META = "recorder.json"
 
 class RunInterrupted(Exception):
     """The run stopped at a checkpoint because the attempt's time limit had passed."""
+
+
+class RunPlateaued(Exception):
+    """The run stopped at a checkpoint because its plateau rule was met (it is finished)."""
 
 
 def progress_columns(task: Task) -> tuple[str, ...]:
@@ -137,7 +144,7 @@ class Recorder:
     def __init__(self, run: Run, extra_columns: tuple[str, ...] = ()) -> None:
         """``extra_columns``: the method's own columns after the evaluation's (its
         ``evaluate()`` must return them too), e.g. ``et``'s model-quality columns."""
-        self.spec = run.spec
+        self.spec, self.task, self.plateau = run.spec, run.task, run.plateau
         columns = (*progress_columns(run.task), *extra_columns)
         self.progress = ProgressLog(run.directory / PROGRESS, columns)
         self.checkpoints = Checkpoints(run.directory)
@@ -185,6 +192,7 @@ class Recorder:
 
         Raises:
             RunInterrupted: after the checkpoint, when the time limit has passed.
+            RunPlateaued: after the checkpoint, when the plateau rule is met.
         """
         if env_steps < self.env_steps:
             raise ValueError(f"Recorder: env steps went back from {self.env_steps} to {env_steps}")
@@ -195,11 +203,27 @@ class Recorder:
             return
         self._log(evaluate())
         self.checkpoints.save(save, {"env_steps": env_steps, "wall_s": self.wall_s})
-        if self._deadline is not None and time.monotonic() > self._deadline and not self.finished:
+        if self.finished:
+            return
+        gain = None if self.plateau is None else self.plateau.gain(*self.scores())
+        if gain is not None and gain < self.plateau.min_gain:
+            raise RunPlateaued(
+                f"{self.spec.name}: plateau at {env_steps} env steps (mean score gain "
+                f"{gain:.4g} < {self.plateau.min_gain:g} over the last {self.plateau.window} "
+                "env steps); finished at that checkpoint"
+            )
+        if self._deadline is not None and time.monotonic() > self._deadline:
             raise RunInterrupted(
                 f"{self.spec.name}: time limit reached; stopped at the checkpoint of "
                 f"{env_steps} env steps"
             )
+
+    def scores(self) -> tuple[list[float], list[float]]:
+        """``(env_steps, score)`` of the evaluations so far (:func:`benchmarks.scores.scores`)."""
+        rows = self.progress.rows
+        returns = [row["eval_return"] for row in rows]
+        successes = [row["eval_success"] for row in rows]
+        return [row["env_steps"] for row in rows], list(scores(self.task, returns, successes))
 
     def _log(self, summary: dict[str, float]) -> None:
         self.progress.append({"env_steps": self.env_steps, "wall_s": self.wall_s, **summary})

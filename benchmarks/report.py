@@ -126,6 +126,7 @@ class Run:
     seed: int
     env_steps: int
     progress: pd.DataFrame
+    plateau: dict | None = None  # the rule that ended the run early (benchmarks/plateau.py)
 
 
 @dataclass(frozen=True)
@@ -294,7 +295,9 @@ def _load_run(run_dir: Path, task: str, method: str, seed: int, env_steps: int) 
     progress = pd.read_csv(run_dir / "progress.csv", float_precision="round_trip")
     progress = progress.sort_values("env_steps")
     progress["score"] = scores(get_task(task), progress["eval_return"], progress["eval_success"])
-    return Run(task, method, seed, env_steps, progress.reset_index(drop=True))
+    done = json.loads((run_dir / DONE).read_text())
+    plateau = done.get("plateau") if done.get("stopped") == "plateau" else None
+    return Run(task, method, seed, env_steps, progress.reset_index(drop=True), plateau)
 
 
 # ------------------------------------------------------------------------------ statistics
@@ -457,6 +460,17 @@ def build_report(roots: Path | Sequence[Path], config: ReportConfig) -> Report:
     curve_data: dict[str, tuple[np.ndarray, dict[str, np.ndarray]]] = {}
     if unfinished:
         report.notes.append(f"{len(unfinished)} unfinished runs left out: {', '.join(unfinished)}")
+    plateaued = [r for r in runs if r.plateau is not None]
+    if plateaued:
+        stops = ", ".join(
+            f"{r.task}/{r.method}/seed{r.seed} at {r.progress['env_steps'].iloc[-1]:,.0f} "
+            f"(window {r.plateau['window']:,}, min gain {r.plateau['min_gain']:g})"
+            for r in plateaued
+        )
+        report.notes.append(
+            f"{len(plateaued)} runs ended before their budget on their plateau rule "
+            f"(benchmarks/plateau.py; their curves end there): {stops}"
+        )
     tasks = sorted({r.task for r in runs})
     methods = sorted({r.method for r in runs})
     for task in tasks:

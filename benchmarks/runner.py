@@ -12,7 +12,8 @@
 - ``log.txt``: everything the run printed (stdout, stderr, warnings), all attempts.
 - ``error.txt``: the traceback of the last failed attempt (removed when the run finishes).
 - ``done``: written atomically when the run has finished (JSON: time, env steps, wall
-  seconds); a run with a ``done`` marker is never run again.
+  seconds; for a run ended by its plateau rule also ``"stopped": "plateau"`` and the rule);
+  a run with a ``done`` marker is never run again.
 - ``.lock``: an OS file lock (``flock``) held by the process running an attempt, with its
   pid; the kernel releases it when that process dies, however it dies. A second attempt on
   the same run while one is under way fails with "run <dir> is in use by pid N" and touches
@@ -34,7 +35,14 @@ import torch
 
 from benchmarks import provenance
 from benchmarks.methods import get_method
-from benchmarks.recorder import PROGRESS, ProgressLog, RunInterrupted, progress_columns
+from benchmarks.plateau import Plateau
+from benchmarks.recorder import (
+    PROGRESS,
+    ProgressLog,
+    RunInterrupted,
+    RunPlateaued,
+    progress_columns,
+)
 from benchmarks.spec import Run, RunSpec
 from benchmarks.tasks import get_task
 from et_agent.checkpoint import write_text_atomic
@@ -86,15 +94,19 @@ class RunOutcome:
     seconds: float = 0.0
 
 
-def resolve_run(spec: RunSpec, root: Path, time_limit: float | None = None) -> Run:
-    """``spec`` resolved once: its task, method, run directory under ``root`` and the
-    attempt's ``time_limit`` (``ValueError`` for an unknown name or a bad limit)."""
+def resolve_run(
+    spec: RunSpec, root: Path, time_limit: float | None = None, plateau: Plateau | None = None
+) -> Run:
+    """``spec`` resolved once: its task, method, run directory under ``root``, the
+    attempt's ``time_limit`` and the ``plateau`` rule (``ValueError`` for an unknown name or a
+    bad limit)."""
     return Run(
         spec=spec,
         task=get_task(spec.task),
         method=get_method(spec.method),
         directory=spec.run_dir(root),
         time_limit=time_limit,
+        plateau=plateau,
     )
 
 
@@ -121,6 +133,7 @@ def execute(
     commit: str = "unknown",
     threads: int | None = None,
     time_limit: float | None = None,
+    plateau: Plateau | None = None,
 ) -> RunOutcome:
     """Run (or resume, or skip) ``spec`` under ``root``; never raises for a failing run.
 
@@ -130,8 +143,9 @@ def execute(
         commit: the sweep's git commit, recorded in ``versions.json``.
         threads: ``torch.set_num_threads`` for the run (None: torch's default, all cores).
         time_limit: stop at the first checkpoint after this many seconds (None: never).
+        plateau: finish the run early once this rule is met (None: at its budget).
     """
-    run = resolve_run(spec, root, time_limit)
+    run = resolve_run(spec, root, time_limit, plateau)
     if (run.directory / DONE).exists():
         return RunOutcome(spec, "skipped")
     run.directory.mkdir(parents=True, exist_ok=True)
@@ -159,7 +173,12 @@ def _attempt(run: Run, start: float, commit: str, threads: int | None) -> RunOut
                 torch.set_num_threads(threads)
             _write_config(run_dir, resolved_config(run))
             _record_attempt(run_dir, commit)
-            run.method.run(run)
+            stopped = {}
+            try:
+                run.method.run(run)
+            except RunPlateaued as plateaued:
+                print(plateaued, flush=True)
+                stopped = {"stopped": "plateau", "plateau": run.plateau.to_json()}
             final = _final_row(run)
     except (RunInterrupted, KeyboardInterrupt) as error:
         message = str(error) or type(error).__name__
@@ -169,7 +188,12 @@ def _attempt(run: Run, start: float, commit: str, threads: int | None) -> RunOut
         message = f"{type(error).__name__}: {error}"
         return RunOutcome(spec, "failed", message, time.monotonic() - start)
     (run_dir / ERROR).unlink(missing_ok=True)
-    marker = {"finished": _now(), "env_steps": final["env_steps"], "wall_s": final["wall_s"]}
+    marker = {
+        "finished": _now(),
+        "env_steps": final["env_steps"],
+        "wall_s": final["wall_s"],
+        **stopped,
+    }
     write_text_atomic(run_dir / DONE, json.dumps(marker) + "\n")
     return RunOutcome(spec, "done", seconds=time.monotonic() - start)
 

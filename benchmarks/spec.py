@@ -23,9 +23,12 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from benchmarks.tasks import Task, get_task
+
+if TYPE_CHECKING:  # benchmarks.plateau imports this module
+    from benchmarks.plateau import Plateau
 
 
 def check_count(owner: str, name: str, value: Any, minimum: int = 1) -> int:
@@ -132,6 +135,8 @@ class Run:
         directory: the run directory (``spec.run_dir(results root)``).
         time_limit: seconds after which the attempt stops at its next checkpoint (None:
             never); a finite number >= 0.
+        plateau: the rule that ends the run early once its score stops rising
+            (:class:`benchmarks.plateau.Plateau`; None: the run goes to its budget).
     """
 
     spec: RunSpec
@@ -139,6 +144,7 @@ class Run:
     method: Method
     directory: Path
     time_limit: float | None = None
+    plateau: Plateau | None = None
 
     def __post_init__(self) -> None:
         if self.task.name != self.spec.task or self.method.name != self.spec.method:

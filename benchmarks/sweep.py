@@ -9,6 +9,8 @@ A sweep file has the same fields as ``python -m benchmarks run``'s options::
     eval_every = 10_000                 # optional (a positive integer); default env_steps // 20
     eval_episodes = 10                  # optional
     results = "runs/benchmarks"         # optional results root (relative to the file's directory)
+    plateau = { window = 200_000, min_gain = 0.01 }  # optional: finish a run early once its
+                                        # score stops rising (benchmarks/plateau.py)
 
     [overrides.bb-trpl]                 # optional, per method: hyperparameter -> value
     episodes_per_iteration = 38
@@ -24,6 +26,7 @@ from typing import Any
 import tomllib
 
 from benchmarks.methods import get_method
+from benchmarks.plateau import Plateau
 from benchmarks.spec import RunSpec, check_count
 from benchmarks.tasks import get_task
 
@@ -41,6 +44,7 @@ class Sweep:
     env_steps: int
     eval_every: int | None = None
     eval_episodes: int = 10
+    plateau: Plateau | None = None
     overrides: tuple[tuple[str, tuple[tuple[str, Any], ...]], ...] = ()
 
     def __post_init__(self) -> None:
@@ -48,6 +52,8 @@ class Sweep:
         check_count("sweep", "eval_episodes", self.eval_episodes)
         if self.eval_every is not None:
             check_count("sweep", "eval_every", self.eval_every)
+        if self.plateau is not None and not isinstance(self.plateau, Plateau):
+            raise ValueError(f"sweep: plateau must be a Plateau, got {self.plateau!r}")
         for name in ("methods", "tasks", "seeds"):
             values = getattr(self, name)
             if not isinstance(values, tuple):
@@ -119,6 +125,8 @@ def from_toml(path: Path) -> tuple[Sweep, Path | None]:
         raise ValueError(f"sweep file {path}: [overrides.<method>] must be tables")
     values = {name: tuple(v) if isinstance(v, list) else v for name, v in data.items()}
     try:
+        if "plateau" in values:
+            values["plateau"] = Plateau.from_table(values["plateau"])
         sweep = Sweep(**values, overrides=pairs_by_method(overrides))
     except ValueError as error:
         raise ValueError(f"sweep file {path}: {error}") from error

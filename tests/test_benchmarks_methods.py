@@ -11,6 +11,7 @@ from benchmarks import provenance
 from benchmarks.executors import run_sweep
 from benchmarks.methods import get_method
 from benchmarks.spec import RunSpec
+from et_agent.checkpoint import load_checkpoint
 
 pytestmark = [pytest.mark.slow, pytest.mark.filterwarnings("ignore::UserWarning")]
 
@@ -97,3 +98,15 @@ def test_the_et_adapter_runs_the_trainer(tmp_path):
             "model_gap",
         ]
     assert json.loads((run_dir / "config.json").read_text())["method"]["n_seed"] == 4
+    # each evaluation drains the loop's training statistics into log.txt: none pile up in the
+    # process or in the checkpoint
+    state = load_checkpoint(run_dir / "checkpoint" / "agent.pt")
+    assert json.loads(state["running"]) == {}
+    lines = [
+        line
+        for line in (run_dir / "log.txt").read_text().splitlines()
+        if line.startswith("training statistics at ")
+    ]
+    assert len(lines) == len(steps) - 1  # every evaluation but the one before training
+    assert lines[-1].startswith("training statistics at 2400 env steps: {")
+    assert "model_loss" in json.loads(lines[-1].split(": ", 1)[1])

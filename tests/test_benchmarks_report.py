@@ -349,3 +349,22 @@ def test_runs_with_other_overrides_are_their_own_method_labelled_by_them(results
     assert (tmp_path / "out" / "probability_of_improvement.png").exists()
     # alone, the ablation's runs share their overrides: the plain method name
     assert build_report(ablation, CONFIG).runs[REACHER] == {"et": list(SEEDS)}
+
+
+def test_runs_ended_by_their_plateau_rule_are_named_with_where_they_stopped(tmp_path):
+    root = tmp_path / "results"
+    for seed in (0, 1):
+        write_run(root, REACHER, "et", seed, CURVES["et"](STEPS))
+    stopped = STEPS[STEPS <= 6000]
+    write_run(root, REACHER, "et", 2, CURVES["et"](stopped), steps=stopped)
+    marker = {
+        "env_steps": 6000,
+        "stopped": "plateau",
+        "plateau": {"window": 2000, "min_gain": 0.01},
+    }
+    (root / REACHER / "et" / "seed2" / "done").write_text(json.dumps(marker))
+    report = build_report(root, ReportConfig(reference="et", reps=50, points=11))
+    (note,) = [n for n in report.notes if "plateau" in n]
+    assert note.startswith("1 runs ended before their budget on their plateau rule")
+    assert f"{REACHER}/et/seed2 at 6,000 (window 2,000, min gain 0.01)" in note
+    assert report.curves[REACHER]["et"].env_steps[-1] == 6000  # the curve ends at that stop

@@ -1,6 +1,8 @@
 """Device plumbing (``--device cpu|cuda|auto``) and per-row statistics, tested on the CPU."""
 
+import gc
 import json
+import weakref
 
 import gymnasium
 import pytest
@@ -103,3 +105,16 @@ def test_stats_log_reads_tensors_once_per_row_with_the_values_of_floats():
     restored.load_state_dict(saved)
     expected = as_floats.means()
     assert as_tensors.means()["loss"] == expected["loss"] == restored.means()["loss"]
+
+
+def test_stats_log_keeps_no_recorded_tensor_alive():
+    # a 0-d view keeps its base tensor alive; torch's smooth_l1_loss returns such a view of its
+    # element-wise loss, which made the harness's et runs grow by ~9 MB per iteration
+    base = torch.arange(100_000, dtype=torch.float32)
+    alive = weakref.ref(base)
+    log = StatsLog()
+    log.record({"loss": base[3]})
+    del base
+    gc.collect()
+    assert alive() is None
+    assert log.means() == {"loss": 3.0}

@@ -15,7 +15,9 @@ policy's mean on the suite's fixed contexts, as in ``et-train``). The checkpoint
 (checksummed, loaded without unpickling). Each row also has the model-quality columns
 ``et_agent.metrics.QUALITY_COLUMNS`` (``EpisodeTransformer.model_quality``: the model's
 held-out predictions of the episodes collected since the last row, and ``model_gap`` on the
-evaluation episodes), as ``et-train`` writes them.
+evaluation episodes), as ``et-train`` writes them. The means of the training statistics since
+the last row (losses, entropy, projection counts: ``et_agent.loop.StatsLog``) go to the run's
+``log.txt``, one JSON line per evaluation.
 
 Set by the harness: ``seed``, ``env_steps``, ``eval_episodes``, ``eval_every`` (iterations:
 ``spec.eval_every // (n_collect * T)``, at least 1) and ``threads = 1`` unless overridden
@@ -29,6 +31,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 from pathlib import Path
 from typing import Any
 
@@ -97,6 +100,12 @@ def run(run: Run, preset_name: et_config.Preset = "default") -> None:
 
         def evaluate() -> dict[str, float]:
             summary = evaluator.episodic(mean)
+            # the loop keeps every update's statistics until read: drain them here, or they
+            # grow for the whole run (and into every checkpoint)
+            training = loop.log.means()
+            if training:  # none before the first update
+                steps = loop.collector.env_steps
+                print(f"training statistics at {steps} env steps: {json.dumps(training)}")
             return {**summary, **loop.agent.model_quality(recording[0].take())}
 
         def save(directory: Path) -> None:

@@ -145,7 +145,8 @@ class StatsLog:
 
     Tensor statistics stay tensors (on their device) until :meth:`means` or
     :meth:`state_dict` reads them, one transfer per statistic, so an update needs no host sync
-    for its logging.
+    for its logging. Each is kept as a one-element copy, never as the tensor it was recorded as.
+    The lists grow until :meth:`means` is called: a shell calls it once per log row.
     """
 
     def __init__(self) -> None:
@@ -153,7 +154,15 @@ class StatsLog:
 
     def record(self, stats: Stats) -> None:
         for key, value in stats.items():
+            if isinstance(value, Tensor):
+                # a 0-d result can be a view that keeps its operands' storage alive (torch's
+                # smooth_l1_loss keeps the whole (B, T, d) element-wise loss): keep a copy
+                value = value.detach().clone()
             self._values.setdefault(key, []).append(value)
+
+    def __len__(self) -> int:
+        """Values kept (all statistics together) since the last :meth:`means`."""
+        return sum(len(values) for values in self._values.values())
 
     def means(self) -> dict[str, float]:
         """The mean of each statistic since the last call (in first-recorded order)."""
