@@ -30,7 +30,7 @@ from torch import Tensor
 
 from et_agent import metrics
 from et_agent.buffer import EpisodeBatch, EpisodeBuffer
-from et_agent.config import TrainConfig, cosine_lr
+from et_agent.config import TrainConfig, cosine_lr, iterations_of
 from et_agent.device import resolve_device
 from et_agent.imagination import policy_loss
 from et_agent.loop import Collector, Episodes, Stats, TrainingDiverged
@@ -87,7 +87,7 @@ class EpisodeTransformer:
         else:
             self.model_optimizer = torch.optim.Adam(self.model.parameters(), lr=config.model_lr)
         # iterations of the whole budget (the buffer holds every episode of the run)
-        self.iterations = max(1, (capacity - config.n_seed) // config.n_collect)
+        self.iterations = max(1, iterations_of(config, capacity))
         self.buffer = EpisodeBuffer(
             capacity,
             context_dim,

@@ -245,6 +245,12 @@ class TrainConfig:
             )
 
 
+def iterations_of(config: TrainConfig, episodes: int) -> int:
+    """Iterations of a run of ``episodes`` episodes: the episodes after the ``n_seed`` seed
+    episodes, ``n_collect`` per iteration."""
+    return (episodes - config.n_seed) // config.n_collect
+
+
 def cosine_lr(start: float, final: float, iteration: int, iterations: int) -> float:
     """The learning rate at ``iteration`` of ``1..iterations`` on a half cosine from ``start``
     (iteration 1, and before) to ``final`` (the last iteration)."""

@@ -40,7 +40,13 @@ from et_agent.checkpoint import (
     save_checkpoint,
     write_text_atomic,
 )
-from et_agent.config import ConfigError, TrainConfig, config_from_dict, config_to_dict
+from et_agent.config import (
+    ConfigError,
+    TrainConfig,
+    config_from_dict,
+    config_to_dict,
+    iterations_of,
+)
 from et_agent.deploy import save_policy
 from et_agent.loop import Collector, EpisodeRecorder, Loop, TrainingDiverged
 from et_agent.plots import plot_learning_curve
@@ -66,7 +72,7 @@ def budget(config: TrainConfig, horizon: int) -> tuple[int, int]:
             f"steps, not more than n_seed={config.n_seed}: raise env_steps above "
             f"{(config.n_seed + 1) * horizon} or lower n_seed"
         )
-    return episodes, (episodes - config.n_seed) // config.n_collect
+    return episodes, iterations_of(config, episodes)
 
 
 def build(config: TrainConfig) -> tuple[Loop, int]:
