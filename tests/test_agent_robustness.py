@@ -10,37 +10,23 @@ import os
 import pytest
 import torch
 from safetensors.torch import save_file
+from tiny import REACHER
+from tiny import tiny as tiny_config
 
 from benchmarks.runner import resolve_run
 from benchmarks.spec import RunSpec
 from et_agent.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from et_agent.cli import eval_main, train_main
-from et_agent.config import TrainConfig, preset
+from et_agent.config import TrainConfig
 from et_agent.deploy import load_policy, save_policy
 from et_agent.policy import GaussianPolicy, PolicyConfig
 from et_agent.train import train
-from et_agent.world_model import WorldModelConfig
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
 
-REACHER = "ET/Reacher5d-sparse-episodic-v0"
-
 
 def tiny(**overrides) -> TrainConfig:
-    values = dict(
-        env_steps=200 * 16,
-        n_seed=12,
-        n_pretrain=1,
-        batch_size=4,
-        eval_every=2,
-        eval_episodes=1,
-        model=WorldModelConfig(
-            d_model=16, n_blocks=1, n_heads=2, dim_feedforward=16, time_patch=20
-        ),
-        policy=PolicyConfig(hidden_sizes=(8,)),
-        threads=1,
-    )
-    return preset(REACHER, **{**values, **overrides})
+    return tiny_config(env_steps=200 * 16, n_pretrain=1, eval_every=2, eval_episodes=1, **overrides)
 
 
 class Planted:

@@ -7,36 +7,19 @@ import gymnasium
 import numpy as np
 import pytest
 import torch
+from tiny import REACHER
+from tiny import tiny as tiny_config
 
 from et_agent import metrics
-from et_agent.config import preset
 from et_agent.loop import EpisodeRecorder
-from et_agent.policy import NumpyPolicy, PolicyConfig
+from et_agent.policy import NumpyPolicy
 from et_agent.train import train
-from et_agent.world_model import WorldModelConfig
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
 
-REACHER = "ET/Reacher5d-sparse-episodic-v0"
-
 
 def tiny(**overrides):
-    values = dict(
-        env_steps=200 * 30,
-        n_seed=12,
-        n_pretrain=3,
-        n_updates=2,
-        batch_size=8,
-        eval_every=2,
-        eval_episodes=3,
-        model=WorldModelConfig(
-            d_model=16, n_blocks=1, n_heads=2, dim_feedforward=32, time_patch=10
-        ),
-        threads=1,
-        policy=PolicyConfig(hidden_sizes=(16,)),
-    )
-    values.update(overrides)
-    return preset(REACHER, **values)
+    return tiny_config(n_updates=2, eval_every=2, eval_episodes=3, **overrides)
 
 
 # ------------------------------------------------------------------ pure metrics

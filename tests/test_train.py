@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 import torch
+from tiny import REACHER, TINY_MODEL, tiny
 
 from et_agent.buffer import EpisodeBuffer
 from et_agent.checkpoint import CheckpointError, load_checkpoint
@@ -23,27 +24,6 @@ from et_agent.world_model import WorldModelConfig
 from et_envs.movement import ProMP
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
-
-REACHER = "ET/Reacher5d-sparse-episodic-v0"
-TINY_MODEL = WorldModelConfig(d_model=32, n_blocks=1, n_heads=2, dim_feedforward=64, time_patch=10)
-
-
-def tiny(task=REACHER, **overrides):
-    values = dict(
-        env_steps=200 * 30,
-        n_seed=12,
-        n_pretrain=3,
-        batch_size=8,
-        eval_every=4,
-        checkpoint_every=5,
-        eval_episodes=2,
-        model=TINY_MODEL,
-        threads=1,
-        policy=PolicyConfig(hidden_sizes=(16, 16)),
-    )
-    values.update(overrides)
-    return preset(task, **values)
-
 
 # ------------------------------------------------------------------ configuration
 

@@ -1,0 +1,28 @@
+"""The smallest Episode Transformer config the agent tests train with (seconds per run)."""
+
+from __future__ import annotations
+
+from et_agent.config import TrainConfig, preset
+from et_agent.policy import PolicyConfig
+from et_agent.world_model import WorldModelConfig
+
+REACHER = "ET/Reacher5d-sparse-episodic-v0"
+TINY_MODEL = WorldModelConfig(d_model=32, n_blocks=1, n_heads=2, dim_feedforward=64, time_patch=10)
+
+
+def tiny(task: str = REACHER, **overrides) -> TrainConfig:
+    """``task``'s default preset at 30 episodes (12 seeding the buffer), a one-block model and a
+    16-16 policy, evaluated every 4 iterations on 2 contexts; ``overrides`` replace fields."""
+    values = dict(
+        env_steps=200 * 30,
+        n_seed=12,
+        n_pretrain=3,
+        batch_size=8,
+        eval_every=4,
+        checkpoint_every=5,
+        eval_episodes=2,
+        model=TINY_MODEL,
+        threads=1,
+        policy=PolicyConfig(hidden_sizes=(16, 16)),
+    )
+    return preset(task, **{**values, **overrides})
