@@ -322,3 +322,16 @@ def test_sigterm_stops_the_sweep_and_its_workers(tmp_path):
     time.sleep(3)  # an orphaned worker would append an evaluation every iteration
     assert progress_csv.stat().st_size == size
     assert not (progress_csv.parent / "done").exists()
+
+
+def test_the_cli_plateau_rule_reaches_the_workers_and_ends_runs_early(tmp_path):
+    # min gain 10 (no score rises that much): every run stops at its first evaluation at or
+    # past 2 windows = 2000 env steps, whatever it learned, in a worker process of the sweep
+    results = tmp_path / "results"
+    argv = ["run", "--methods", "bb-trpl", "--tasks", TASK, "--seeds", "0", "--env-steps", "5000"]
+    argv += ["--eval-every", "500", "--eval-episodes", "2", *TINY_BB_TRPL]
+    assert main([*argv, "--results", str(results), "--plateau", "1000", "10"]) == 0
+    run_dir = results / TASK / "bb-trpl" / "seed0"
+    marker = json.loads((run_dir / "done").read_text())
+    assert marker["stopped"] == "plateau" and marker["plateau"] == {"window": 1000, "min_gain": 10}
+    assert progress(run_dir)[-1]["env_steps"] == marker["env_steps"] == 2000
