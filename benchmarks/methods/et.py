@@ -1,23 +1,25 @@
 """``et`` and ``et-paper``: the Episode Transformer (:class:`et_agent.agent.EpisodeTransformer`)
 in the harness.
 
-``et`` is ``et-train``'s default preset, ``et-paper`` its ``--preset paper`` (the paper's Table 1
-exactly; ``et_agent.config.preset``); they are two methods so that their runs have their own
-result folders (``<task>/et-paper/seed<k>``). The run builds the agent and collector exactly
-as ``et-train`` does (``et_agent.train.build``) with
-``config = et_agent.config.preset(episodic_id, preset)`` updated by the run's seed, budget,
-evaluation settings and overrides, and drives them with
-:class:`et_agent.loop.Loop`. Evaluations, ``progress.csv`` and checkpoints go through the
-harness's :class:`~benchmarks.recorder.Recorder`, like every other method, at the trainer's own
-schedule: after every ``eval_every`` iterations and after the last one (the evaluation is the
-policy's mean on the suite's fixed contexts, as in ``et-train``). The checkpoint is
-``agent.pt``: the loop's whole state, written with ``et_agent.checkpoint.save_checkpoint``
-(checksummed, loaded without unpickling). Each row also has the model-quality columns
-``et_agent.metrics.QUALITY_COLUMNS`` (``EpisodeTransformer.model_quality``: the model's
-held-out predictions of the episodes collected since the last row, and ``model_gap`` on the
-evaluation episodes), as ``et-train`` writes them. The means of the training statistics since
-the last row (losses, entropy, projection counts: ``et_agent.loop.StatsLog``) go to the run's
-``log.txt``, one JSON line per evaluation.
+``et`` is ``et-train``'s default preset, ``et-paper`` its ``--preset paper`` (the paper's Table
+1 exactly; ``et_agent.config.preset``); they are two methods so that their runs have their own
+result folders (``<task>/et-paper/seed<k>``). The run builds the agent and collector exactly as
+``et-train`` does (``et_agent.train.build``) with ``config =
+et_agent.config.preset(episodic_id, preset)`` updated by the run's seed, budget, evaluation
+settings and overrides, and drives them with :class:`et_agent.loop.Loop`. Evaluations,
+``progress.csv`` and checkpoints go through the harness's
+:class:`~benchmarks.recorder.Recorder`, like every other method, at the trainer's own schedule:
+after every ``eval_every`` iterations and after the last one (the evaluation is the policy's
+mean on the suite's fixed contexts, as in ``et-train``). The checkpoint is ``agent.pt``: the
+loop's whole state, written as every harness learner's (``benchmarks.methods.agent_file``:
+checksummed, loaded without unpickling) and restored with ``et-train``'s checks
+(``et_agent.train.load_loop_state``: a state of another run is refused). Each row also has the
+model-quality columns ``et_agent.metrics.QUALITY_COLUMNS``
+(``EpisodeTransformer.model_quality``: the model's held-out predictions of the episodes
+collected since the last row, and ``model_gap`` on the evaluation episodes), as ``et-train``
+writes them. The means of the training statistics since the last row (losses, entropy,
+projection counts: ``et_agent.loop.StatsLog``) go to the run's ``log.txt``, one JSON line per
+evaluation.
 
 Set by the harness: ``seed``, ``env_steps``, ``eval_episodes``, ``eval_every`` (iterations:
 ``spec.eval_every // (n_collect * T)``, at least 1) and ``threads = 1`` unless overridden
@@ -38,17 +40,17 @@ from typing import Any
 import torch
 
 from benchmarks.evaluation import Evaluator
+from benchmarks.methods import agent_file
 from benchmarks.recorder import Recorder
 from benchmarks.spec import Method, Run, RunSpec, checked_overrides
 from benchmarks.tasks import get_task
 from et_agent import config as et_config
-from et_agent.checkpoint import load_checkpoint, save_checkpoint
+from et_agent.checkpoint import load_checkpoint
 from et_agent.loop import EpisodeRecorder, Loop
 from et_agent.metrics import QUALITY_COLUMNS
 from et_agent.policy import NumpyPolicy
 from et_agent.train import build, load_loop_state
 
-AGENT_FILE = "agent.pt"
 _SET_BY_HARNESS = ("task", "seed", "env_steps", "eval_episodes")
 
 
@@ -94,7 +96,7 @@ def run(run: Run, preset_name: et_config.Preset = "default") -> None:
         recorder = Recorder(run, extra_columns=QUALITY_COLUMNS)
         checkpoint = recorder.restore()
         if checkpoint is not None:
-            path = checkpoint / AGENT_FILE
+            path = checkpoint / agent_file.AGENT_FILE
             load_loop_state(loop, load_checkpoint(path), path, n_iterations)
         mean = NumpyPolicy(lambda context: loop.agent.act(context, deterministic=True))
 
@@ -109,7 +111,7 @@ def run(run: Run, preset_name: et_config.Preset = "default") -> None:
             return {**summary, **loop.agent.model_quality(recording[0].take())}
 
         def save(directory: Path) -> None:
-            save_checkpoint(directory / AGENT_FILE, loop.state_dict())
+            agent_file.save(directory, loop)
 
         def after_iteration(loop: Loop) -> None:
             if loop.iteration % run_config.eval_every == 0 or loop.iteration == n_iterations:
