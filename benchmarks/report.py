@@ -27,6 +27,8 @@ Statistics follow Agarwal et al. (2021) through rliable, on the scores of
   IQM curve reaches it, and per baseline the ratio baseline / reference (``"not reached"`` and
   lower bounds where a curve never gets there) with a 95% percentile CI from resampling each
   method's runs within each task (independently per method, ``reps`` replicates);
+- env steps to the quality both reach: per task, the reference against each method at the
+  lower of their final IQM scores, ratio with its 95% CI;
 - budget-matched comparison of the reference with each other method: over every task both
   have (normalised scores), each run's score at the pair's common budget (the smallest final
   env-step count among the two methods' runs there), IQM [CI] of both and the probability of
@@ -165,6 +167,20 @@ class Pair:
 
 
 @dataclass(frozen=True)
+class SharedQuality:
+    """Env steps the reference and one method need on one task to reach ``score``, the lower
+    of their two IQM curves' final values (a quality both reach); ``ratio`` = the method's /
+    the reference's (nan when the reference starts there), ``interval`` its 95% CI at that
+    fixed ``score``."""
+
+    score: float
+    reference_steps: float
+    method_steps: float
+    ratio: float
+    interval: tuple[float, float]
+
+
+@dataclass(frozen=True)
 class WallClock:
     """How long the runs of one method on one task took: ``seconds`` per run (seed order,
     ``wall_s`` of its last evaluation) for ``env_steps`` (the largest run's final count)."""
@@ -198,6 +214,8 @@ class Report:
     # task -> method -> env steps -> IQM score at that budget
     scores_at: dict[str, dict[str, dict[int, Estimate]]] = field(default_factory=dict)
     pairs: dict[str, Pair] = field(default_factory=dict)  # method -> it against the reference
+    # task -> method -> env steps of it and the reference to a quality both reach
+    shared_quality: dict[str, dict[str, SharedQuality]] = field(default_factory=dict)
     profile_taus: list[float] = field(default_factory=list)
     profiles: dict[str, Curve] = field(default_factory=dict)
     wall_clock: dict[str, dict[str, WallClock]] = field(default_factory=dict)  # task -> method
@@ -521,6 +539,7 @@ def build_report(roots: Path | Sequence[Path], config: ReportConfig) -> Report:
         )
     _aggregate(report, runs, methods, config, curve_data)
     _thresholds(report, config, curve_data)
+    _shared_quality(report, config, curve_data)
     _pairs(report, runs, methods, config)
     return report
 
@@ -579,6 +598,29 @@ def _thresholds(report: Report, config: ReportConfig, curve_data: dict) -> None:
                 for method, data in values.items()
                 if method != config.reference
             }
+
+
+def _shared_quality(report: Report, config: ReportConfig, curve_data: dict) -> None:
+    """Per task, the env steps the reference and each other method need to reach the lower of
+    their final IQM scores (:class:`SharedQuality`): "the same quality with N× fewer env
+    steps", read at the quality both actually reach."""
+    reference = config.reference
+    for task, curves in report.curves.items():
+        if task == AGGREGATE or reference not in curves:
+            continue
+        grid, values = curve_data[task]
+        ours = curves[reference]
+        for method, curve in curves.items():
+            if method == reference:
+                continue
+            score = min(ours.point[-1], curve.point[-1])
+            # each curve reaches its own final value at the latest, so both reach ``score``
+            steps = first_reaching(ours, score), first_reaching(curve, score)
+            ratio = steps[1] / steps[0] if steps[0] else math.nan
+            interval = ratio_interval(values[reference], values[method], grid, score, config)
+            report.shared_quality.setdefault(task, {})[method] = SharedQuality(
+                score, steps[0], steps[1], ratio, interval
+            )
 
 
 def _pairs(report: Report, runs: list[Run], methods: list[str], config: ReportConfig) -> None:
@@ -870,6 +912,7 @@ def _markdown(report: Report, figures: dict[str, str]) -> str:
                 )
                 lines.append(f"| {name} | {method} | {shown} | {ratio} | {interval} |")
         lines.append("")
+    lines += _shared_quality_lines(report)
     if report.pairs:
         ref = config.reference
         lines += [
@@ -902,6 +945,34 @@ def _markdown(report: Report, figures: dict[str, str]) -> str:
         lines += _images(figures, ["performance_profile"])
     lines += _wall_clock_lines(report)
     return "\n".join(lines) + "\n"
+
+
+def _shared_quality_lines(report: Report) -> list[str]:
+    if not report.shared_quality:
+        return []
+    ref = report.config.reference
+    lines = [
+        f"## Env steps to the quality both reach ({ref} against each method)",
+        "",
+        f"Per task, the lower of the two IQM curves' final values (each at its own budget) and "
+        f"the first grid point where each curve reaches it; ratio = the method's env steps / "
+        f"{ref}'s (> 1: {ref} needs fewer); 95% CI from resampling each method's runs "
+        f"({report.config.reps} replicates) at that fixed score.",
+        "",
+        f"| task | method | quality (score) | env steps {ref} | env steps method | ratio | "
+        "ratio 95% CI |",
+        "|---|---|---:|---:|---:|---:|---|",
+    ]
+    for task, per_method in report.shared_quality.items():
+        for method, shared in per_method.items():
+            ratio = "n/a" if math.isnan(shared.ratio) else f"{shared.ratio:.3g}"
+            low, high = shared.interval
+            interval = "" if math.isnan(low) else f"[{low:.3g}, {high:.3g}]"
+            lines.append(
+                f"| {task} | {method} | {shared.score:.3g} | {shared.reference_steps:,.0f} | "
+                f"{shared.method_steps:,.0f} | {ratio} | {interval} |"
+            )
+    return [*lines, ""]
 
 
 def _wall_clock_lines(report: Report) -> list[str]:

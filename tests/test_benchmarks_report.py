@@ -368,3 +368,19 @@ def test_runs_ended_by_their_plateau_rule_are_named_with_where_they_stopped(tmp_
     assert note.startswith("1 runs ended before their budget on their plateau rule")
     assert f"{REACHER}/et/seed2 at 6,000 (window 2,000, min gain 0.01)" in note
     assert report.curves[REACHER]["et"].env_steps[-1] == 6000  # the curve ends at that stop
+
+
+def test_env_steps_to_the_quality_both_reach(tmp_path):
+    # et ends at 0.8 (reached at 2000), bb-trpl at 0.9: the quality both reach is 0.8, which
+    # bb-trpl's evaluations first reach at 8000 (0.7875 at 7000, carried forward to 7999)
+    root = tmp_path / "results"
+    for seed in SEEDS:
+        write_run(root, REACHER, "et", seed, 0.8 * np.minimum(1.0, STEPS / 2000))
+        write_run(root, REACHER, "bb-trpl", seed, 0.9 * np.minimum(1.0, STEPS / 8000))
+    report = build_report(root, ReportConfig(reference="et", reps=50, points=41))
+    shared = report.shared_quality[REACHER]["bb-trpl"]
+    assert shared.score == pytest.approx(0.8)
+    assert (shared.reference_steps, shared.method_steps, shared.ratio) == (2000, 8000, 4.0)
+    assert shared.interval == (4.0, 4.0)  # identical seeds: every resample is the same
+    text = (write_report(root, tmp_path / "out", report.config)).read_text()
+    assert f"| {REACHER} | bb-trpl | 0.8 | 2,000 | 8,000 | 4 | [4, 4] |" in text
