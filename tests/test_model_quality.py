@@ -143,3 +143,28 @@ def test_et_train_logs_the_quality_columns(tmp_path):
     for row in rows[1:]:  # two episodes per row: every metric defined
         assert all(math.isfinite(float(row[c])) for c in metrics.QUALITY_COLUMNS), row
         assert -1.0 <= float(row["model_return_spearman"]) <= 1.0
+
+
+def test_the_quality_table_of_results_roots(tmp_path, capsys):
+    from benchmarks.model_quality import main as quality_main
+
+    run = tmp_path / "Reacher5d-sparse" / "et" / "seed3"
+    run.mkdir(parents=True)
+    lines = [
+        "env_steps,eval_return,model_return_r2,model_return_spearman,model_return_mae,model_gap"
+    ]
+    lines += ["0,-100,nan,nan,nan,nan"]  # the seed phase: no model yet
+    lines += [f"{k * 1000},-50,{0.1 * k},{0.2 * k},{10 - k},{k - 3}" for k in range(1, 7)]
+    (run / "progress.csv").write_text("\n".join(lines) + "\n")
+    other = tmp_path / "Reacher5d-sparse" / "bb-trpl" / "seed0"
+    other.mkdir(parents=True)
+    (other / "progress.csv").write_text("env_steps,eval_return\n0,-100\n")  # not an et run
+    assert quality_main([str(tmp_path)]) == 0
+    table = capsys.readouterr().out.splitlines()
+    assert len(table) == 3  # header, rule, the et run
+    # all 6 rows: R² mean 0.35, Spearman 0.7, MAE 6.5; last 5: R² 0.4, Spearman 0.8; gap 3 / 3
+    assert table[2] == (
+        "| Reacher5d-sparse | et | 3 | 6,000 | 6 | 0.35 | 0.70 | 6.5 | 0.40 | 0.80 | 3.0 | 3.0 |"
+    )
+    with pytest.raises(SystemExit):
+        quality_main([str(tmp_path / "nope")])
