@@ -170,8 +170,8 @@ class Pair:
 class SharedQuality:
     """Env steps the reference and one method need on one task to reach ``score``, the lower
     of their two IQM curves' final values (a quality both reach); ``ratio`` = the method's /
-    the reference's (nan when the reference starts there), ``interval`` its 95% CI at that
-    fixed ``score``."""
+    the reference's (nan when the reference starts there), ``interval`` its 95% CI
+    (:func:`shared_quality_interval`: the quality is re-derived in every replicate)."""
 
     score: float
     reference_steps: float
@@ -406,19 +406,57 @@ def _curve(values: np.ndarray, grid: np.ndarray, config: ReportConfig) -> Curve 
     return Curve(grid[keep].tolist(), point.tolist(), interval[0].tolist(), interval[1].tolist())
 
 
-def bootstrap_steps_to(
-    values: np.ndarray, grid: np.ndarray, threshold: float, rng: np.random.Generator, reps: int
-) -> np.ndarray:
-    """``(reps,)`` env steps at which the IQM curve of a stratified resample of the
-    ``(runs, tasks, points)`` ``values`` (runs drawn with replacement within each task) first
-    reaches ``threshold``; inf where it never does. Grid points where any run is nan (before
-    the first evaluation, past the shortest budget) are never reached, as in the point curve."""
+def resampled_curves(values: np.ndarray, rng: np.random.Generator, reps: int) -> np.ndarray:
+    """``(reps, points)`` IQM curves of stratified resamples of the ``(runs, tasks, points)``
+    ``values`` (runs drawn with replacement within each task); nan at the grid points where
+    any run is nan (before the first evaluation, past the shortest budget), as in the point
+    curve."""
     runs, tasks, points = values.shape
     index = rng.integers(0, runs, size=(reps, runs, tasks))
     sample = values[index, np.arange(tasks)[None, None, :]]  # (reps, runs, tasks, points)
     curves = stats.trim_mean(sample.reshape(reps, runs * tasks, points), 0.25, axis=1)
-    reached = (curves >= threshold) & np.isfinite(values).all(axis=(0, 1))
+    return np.where(np.isfinite(values).all(axis=(0, 1)), curves, np.nan)
+
+
+def steps_to(curves: np.ndarray, grid: np.ndarray, targets: np.ndarray | float) -> np.ndarray:
+    """Per row of ``(reps, points)`` ``curves``, the first grid point where it is at least
+    its target (``targets``: one per row, or one for all); inf where it never is."""
+    reached = curves >= np.broadcast_to(np.asarray(targets, dtype=float), (len(curves),))[:, None]
     return np.where(reached.any(axis=1), grid[reached.argmax(axis=1)], np.inf)
+
+
+def bootstrap_steps_to(
+    values: np.ndarray, grid: np.ndarray, threshold: float, rng: np.random.Generator, reps: int
+) -> np.ndarray:
+    """``(reps,)`` env steps at which the IQM curve of a stratified resample of the
+    ``(runs, tasks, points)`` ``values`` first reaches ``threshold``; inf where it never
+    does (:func:`resampled_curves`)."""
+    return steps_to(resampled_curves(values, rng, reps), grid, threshold)
+
+
+def _percentile_interval(ratios: np.ndarray) -> tuple[float, float]:
+    """95% percentile interval of the non-nan ``ratios`` (nan, nan when there are none)."""
+    ratios = ratios[~np.isnan(ratios)]
+    if not len(ratios):
+        return math.nan, math.nan
+    low = np.quantile(ratios, 0.025, method="lower")
+    return float(low), float(np.quantile(ratios, 0.975, method="higher"))
+
+
+def shared_quality_interval(
+    reference: np.ndarray, method: np.ndarray, grid: np.ndarray, config: ReportConfig
+) -> tuple[float, float]:
+    """95% percentile CI of :class:`SharedQuality`'s ratio: in each replicate both methods'
+    runs are resampled (independently, within the task), the quality both reach is the lower
+    of the two resampled curves' last values, and the ratio is the method's env steps to it
+    over the reference's (replicates where the reference starts there are left out)."""
+    rng = np.random.default_rng(config.seed)
+    curves = [resampled_curves(v, rng, config.reps) for v in (reference, method)]
+    finals = [c[:, np.isfinite(c).all(axis=0)][:, -1] for c in curves]
+    target = np.minimum(*finals)
+    ours, theirs = (steps_to(c, grid, target) for c in curves)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return _percentile_interval(np.where(ours > 0, theirs / ours, np.nan))
 
 
 def ratio_interval(
@@ -436,12 +474,7 @@ def ratio_interval(
     ours = bootstrap_steps_to(reference, grid, threshold, rng, config.reps)
     theirs = bootstrap_steps_to(method, grid, threshold, rng, config.reps)
     with np.errstate(divide="ignore", invalid="ignore"):
-        ratios = theirs / ours
-    ratios = ratios[~np.isnan(ratios)]
-    if not len(ratios):
-        return math.nan, math.nan
-    low = np.quantile(ratios, 0.025, method="lower")
-    return float(low), float(np.quantile(ratios, 0.975, method="higher"))
+        return _percentile_interval(theirs / ours)
 
 
 def _scores_at(runs: list[Run], config: ReportConfig) -> dict[int, Estimate]:
@@ -617,7 +650,7 @@ def _shared_quality(report: Report, config: ReportConfig, curve_data: dict) -> N
             # each curve reaches its own final value at the latest, so both reach ``score``
             steps = first_reaching(ours, score), first_reaching(curve, score)
             ratio = steps[1] / steps[0] if steps[0] else math.nan
-            interval = ratio_interval(values[reference], values[method], grid, score, config)
+            interval = shared_quality_interval(values[reference], values[method], grid, config)
             report.shared_quality.setdefault(task, {})[method] = SharedQuality(
                 score, steps[0], steps[1], ratio, interval
             )
@@ -957,7 +990,8 @@ def _shared_quality_lines(report: Report) -> list[str]:
         f"Per task, the lower of the two IQM curves' final values (each at its own budget) and "
         f"the first grid point where each curve reaches it; ratio = the method's env steps / "
         f"{ref}'s (> 1: {ref} needs fewer); 95% CI from resampling each method's runs "
-        f"({report.config.reps} replicates) at that fixed score.",
+        f"({report.config.reps} replicates), the quality taken anew in each replicate as the "
+        "lower of the two resampled curves' last values.",
         "",
         f"| task | method | quality (score) | env steps {ref} | env steps method | ratio | "
         "ratio 95% CI |",

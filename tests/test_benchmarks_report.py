@@ -384,3 +384,21 @@ def test_env_steps_to_the_quality_both_reach(tmp_path):
     assert shared.interval == (4.0, 4.0)  # identical seeds: every resample is the same
     text = (write_report(root, tmp_path / "out", report.config)).read_text()
     assert f"| {REACHER} | bb-trpl | 0.8 | 2,000 | 8,000 | 4 | [4, 4] |" in text
+
+
+def test_the_quality_both_reach_is_rederived_in_every_replicate(tmp_path):
+    # et: run a ends at 0.8 (reached at 2000), run b ends at 1.0 (0.8 at 4000, 1.0 at 5000);
+    # bb-trpl: both runs 0.95 * min(1, s / 8000). IQM of 2 runs = their mean. Resampling et
+    # gives the curves a (target 0.8: 7000 / 2000 = 3.5), (a + b) / 2 (final 0.9: 8000 / 5000)
+    # and b (target 0.95: 8000 / 5000): CI [1.6, 3.5]; the point estimate is the mean curve's
+    root = tmp_path / "results"
+    a = np.array([0, 0.4, 0.8, 0.8, 0.8, 0.8, 0.8, 0.8, 0.8, 0.8, 0.8])
+    b = np.array([0, 0.2, 0.4, 0.6, 0.8, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0])
+    for seed, curve in enumerate((a, b)):
+        write_run(root, REACHER, "et", seed, curve)
+        write_run(root, REACHER, "bb-trpl", seed, 0.95 * np.minimum(1.0, STEPS / 8000))
+    report = build_report(root, ReportConfig(reference="et", reps=2000, points=41))
+    shared = report.shared_quality[REACHER]["bb-trpl"]
+    assert shared.score == pytest.approx(0.9)
+    assert (shared.reference_steps, shared.method_steps, shared.ratio) == (5000, 8000, 1.6)
+    assert shared.interval == (1.6, 3.5)
