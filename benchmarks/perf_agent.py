@@ -374,14 +374,14 @@ def memory_section(args: argparse.Namespace) -> str:
     """Resident memory of the ``default`` preset's loop on ``--task`` over ``--iterations``
     iterations after ``--episodes`` seed episodes, driven as the harness drives it between two
     evaluations: no log row, so the loop's statistics log keeps every update's statistics."""
+    from benchmarks.tasks import episode_length
     from et_agent.config import preset
     from et_agent.train import build
 
     torch.set_num_threads(args.threads[0])
     episodes = args.episodes + args.iterations + 1
     config = preset(args.task, "default", seed=100, n_seed=args.episodes, threads=1)
-    horizon = gymnasium_horizon(args.task)
-    loop, _ = build(dataclasses.replace(config, env_steps=episodes * horizon))
+    loop, _ = build(dataclasses.replace(config, env_steps=episodes * episode_length(args.task)))
     marks = sorted({max(1, args.iterations * quarter // 4) for quarter in range(5)})
     rows: list[tuple[int, float, int]] = []
 
@@ -404,17 +404,6 @@ def memory_section(args: argparse.Namespace) -> str:
         f"Growth from iteration {first} to {last}: **{growth:.2f} MiB per iteration**.",
     ]
     return "\n".join(lines) + "\n"
-
-
-def gymnasium_horizon(task: str) -> int:
-    """Control steps per episode ``T`` of the episodic id ``task``."""
-    import gymnasium
-
-    env = gymnasium.make(task)
-    try:
-        return env.unwrapped.mp.T
-    finally:
-        env.close()
 
 
 SECTIONS: dict[str, tuple[str, Callable[[argparse.Namespace], str]]] = {

@@ -205,8 +205,8 @@ class Recorder:
         self.checkpoints.save(save, {"env_steps": env_steps, "wall_s": self.wall_s})
         if self.finished:
             return
-        gain = None if self.plateau is None else self.plateau.gain(*self.scores())
-        if gain is not None and gain < self.plateau.min_gain:
+        if self.plateau is not None and self.plateau.reached(*self.scores()):
+            gain = self.plateau.gain(*self.scores())
             raise RunPlateaued(
                 f"{self.spec.name}: plateau at {env_steps} env steps (mean score gain "
                 f"{gain:.4g} < {self.plateau.min_gain:g} over the last {self.plateau.window} "

@@ -74,11 +74,12 @@ class Task:
     @property
     def episode_length(self) -> int:
         """``T``: step-env transitions per episode (one episodic step counts ``T`` env steps)."""
-        return _episode_length(self.episodic_id)
+        return episode_length(self.episodic_id)
 
 
 @functools.cache
-def _episode_length(episodic_id: str) -> int:
+def episode_length(episodic_id: str) -> int:
+    """``T`` of the episodic id ``episodic_id`` (control steps per episode)."""
     env = gymnasium.make(episodic_id, disable_env_checker=True)
     try:
         return int(env.unwrapped.task_env.episode_length)
