@@ -38,7 +38,7 @@ from pathlib import Path
 
 from benchmarks import provenance
 from benchmarks.plateau import Plateau
-from benchmarks.runner import DONE, RunOutcome, execute
+from benchmarks.runner import DONE, STATUSES, RunOutcome, execute
 from benchmarks.spec import RunSpec, check_count, check_time_limit
 
 EXECUTORS = ("local", "ray")
@@ -51,7 +51,7 @@ class SweepProgress:
 
     def __init__(self, total: int, echo: Callable[[str], None]) -> None:
         self.total, self.echo = total, echo
-        self.counts = dict.fromkeys(("done", "skipped", "failed", "interrupted"), 0)
+        self.counts = dict.fromkeys(STATUSES, 0)
         self.running = 0
         self.outcomes: list[RunOutcome] = []
         self._start = time.monotonic()
@@ -77,6 +77,7 @@ class SweepProgress:
             f"[{elapsed}] {c['done'] + c['skipped']}/{self.total} done "
             f"({c['skipped']} skipped), {self.running} running, {c['failed']} failed, "
             f"{c['interrupted']} interrupted, {pending} pending"
+            + (f", {c['in use']} in use by another process" if c["in use"] else "")
         )
 
 
@@ -145,6 +146,9 @@ def run_sweep(
             f"FAILED {outcome.spec.name}: {outcome.message} "
             f"(traceback: {outcome.spec.run_dir(root) / 'error.txt'})"
         )
+    for outcome in progress.outcomes:
+        if outcome.status == "in use":
+            echo(f"IN USE {outcome.spec.name}: {outcome.message} (left to it)")
     if not todo:
         progress.line()
     return progress.outcomes

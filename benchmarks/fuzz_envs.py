@@ -67,15 +67,17 @@ def probe(env, action, label: str) -> tuple[bool, dict, bool]:
     return all_finite(ret, obs, info), info, terminated or truncated
 
 
-def fuzz(env_id: str, n: int, seed: int, mp: str = "promp") -> dict[str, int]:
-    """Counts over ``n`` extreme-weight episodes (episodic id, on movement primitive ``mp``) or
-    extreme-action steps (step id; ``mp`` unused).
+def fuzz(env_id: str, n: int, seed: int, mp: str | None = None) -> dict[str, int]:
+    """Counts over ``n`` extreme-weight episodes (episodic id, on movement primitive ``mp``;
+    None: the id's default) or extreme-action steps (step id; ``mp`` must be None).
 
     Keys: ``episodes``, ``unstable``, ``bad``, and ``non-finite trajectory`` (episodic ids: the
     desired trajectory or PD feedforward was not finite) or ``steps`` (step-based ids).
     """
     episodic = env_id in et_envs.EPISODIC_IDS
-    env = (gymnasium.make(env_id, mp=mp) if episodic else gymnasium.make(env_id)).unwrapped
+    if mp is not None and not episodic:
+        raise ValueError(f"{env_id} is a step-based id: it takes no movement primitive (mp={mp!r})")
+    env = gymnasium.make(env_id, **({} if mp is None else {"mp": mp})).unwrapped
     rng = np.random.default_rng(seed)
     extra = "non-finite trajectory" if episodic else "steps"
     counts = dict.fromkeys(["episodes", "unstable", extra, "bad"], 0)
@@ -169,7 +171,7 @@ def main(argv: list[str] | None = None) -> int:
                 episodic = env_id in et_envs.EPISODIC_IDS
                 for mp in args.mps if episodic else [None]:
                     n = args.episodes if episodic else args.steps
-                    counts = fuzz(env_id, n, args.seed, mp or "promp")
+                    counts = fuzz(env_id, n, args.seed, mp)
                     label = f"{env_id} mp={mp}" if episodic else env_id
                     rows.append((label, counts))
                     print(f"{label}: {counts}", flush=True)

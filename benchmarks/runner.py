@@ -49,8 +49,9 @@ from et_agent.checkpoint import write_text_atomic
 
 DONE, CONFIG, VERSIONS, ERROR, LOG = "done", "config.json", "versions.json", "error.txt", "log.txt"
 LOCK = ".lock"
-#: outcome statuses: finished now, finished before, raised, stopped at a checkpoint
-STATUSES = ("done", "skipped", "failed", "interrupted")
+#: outcome statuses: finished now, finished before, raised, stopped at a checkpoint, left to
+#: the other process that holds its lock (another sweep over the same results root)
+STATUSES = ("done", "skipped", "failed", "interrupted", "in use")
 
 
 class RunInUse(RuntimeError):
@@ -154,7 +155,7 @@ def execute(
         with locked(run.directory):
             return _attempt(run, start, commit, threads)
     except RunInUse as error:
-        return RunOutcome(spec, "failed", str(error), time.monotonic() - start)
+        return RunOutcome(spec, "in use", str(error), time.monotonic() - start)
 
 
 def _attempt(run: Run, start: float, commit: str, threads: int | None) -> RunOutcome:

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 
 import pytest
 
 from benchmarks import provenance
 from benchmarks.__main__ import main
 from benchmarks.executors import run_sweep
+from benchmarks.runner import locked
 from benchmarks.spec import RunSpec
 
 pytestmark = [pytest.mark.slow, pytest.mark.filterwarnings("ignore::UserWarning")]
@@ -190,6 +192,21 @@ def test_a_crashing_run_is_reported_and_the_others_finish(tmp_path, capsys):
     assert "holds a different config" in (broken / "error.txt").read_text()
     assert not (broken / "done").exists()
     assert (results / TASK / "bb-trpl" / "seed0" / "done").exists()
+
+
+def test_a_run_another_process_holds_is_left_to_it_and_is_no_failure(tmp_path, capsys):
+    results = tmp_path / "results"
+    held = results / TASK / "bb-trpl" / "seed1"
+    held.mkdir(parents=True)
+    argv = ["run", "--methods", "bb-trpl", *TINY, "--seeds", "0", "1", *TINY_BB_TRPL]
+    with locked(held):  # as another sweep's worker would
+        assert main([*argv, "--results", str(results)]) == 0
+    out = capsys.readouterr().out
+    assert f"in use      {TASK}/bb-trpl/seed1" in out
+    assert f"IN USE {TASK}/bb-trpl/seed1: run {held} is in use by pid {os.getpid()}" in out
+    assert "1/2 done (0 skipped), 0 running, 0 failed, 0 interrupted, 0 pending, 1 in use" in out
+    assert (results / TASK / "bb-trpl" / "seed0" / "done").exists()
+    assert sorted(p.name for p in held.iterdir()) == [".lock"]
 
 
 @pytest.mark.parametrize("threads", [1, 2])

@@ -45,7 +45,7 @@ def test_a_locked_run_is_refused_and_left_untouched(tmp_path, monkeypatch):
             with locked(run_dir):
                 pass
         outcome = execute(SPEC, tmp_path)
-    assert outcome.status == "failed"
+    assert outcome.status == "in use"
     assert outcome.message == f"run {run_dir} is in use by pid {os.getpid()}"
     assert sorted(p.name for p in run_dir.iterdir()) == [LOCK]  # no log, config, error
     assert not (run_dir / LOG).exists()

@@ -50,6 +50,11 @@ def test_fuzz_huge_actions_on_step_envs(env_id):
     assert fuzz(env_id, 300, seed=0)["bad"] == 0
 
 
+def test_fuzz_refuses_a_movement_primitive_for_a_step_id():
+    with pytest.raises(ValueError, match="step-based id: it takes no movement primitive"):
+        fuzz("ET/Reacher5d-dense-v0", 1, seed=0, mp="promp")
+
+
 def test_no_mujoco_log_in_the_working_directory(tmp_path, monkeypatch, caplog):
     monkeypatch.chdir(tmp_path)
     env = gymnasium.make("ET/Reacher5d-dense-v0")
