@@ -200,6 +200,9 @@ class Report:
     final_scores: dict[str, dict[str, Estimate]] = field(default_factory=dict)
     final_returns: dict[str, dict[str, Estimate]] = field(default_factory=dict)
     final_metrics: dict[str, dict[str, dict[str, float]]] = field(default_factory=dict)
+    # task -> method -> {"std", "min", "max"} of the final scores over seeds (std: sample
+    # standard deviation, ddof 1; None with one seed)
+    final_spread: dict[str, dict[str, dict[str, float | None]]] = field(default_factory=dict)
     aggregate_tasks: list[str] = field(default_factory=list)
     aggregate: dict[str, Estimate] = field(default_factory=dict)
     curves: dict[str, dict[str, Curve]] = field(default_factory=dict)  # task or AGGREGATE
@@ -363,6 +366,13 @@ def seeded_interval(
 def _estimate(data, func, config) -> Estimate:
     point, interval = seeded_interval(data, func, config)
     return Estimate(float(point[0]), float(interval[0, 0]), float(interval[1, 0]))
+
+
+def seed_spread(scores: np.ndarray) -> dict[str, float | None]:
+    """``{"std", "min", "max"}`` of one method's final scores on one task, shape ``(seeds,)``;
+    std is the sample standard deviation (ddof 1), None for a single seed."""
+    std = float(np.std(scores, ddof=1)) if len(scores) > 1 else None
+    return {"std": std, "min": float(np.min(scores)), "max": float(np.max(scores))}
 
 
 def final_score_matrix(runs: list[Run], method: str, tasks: list[str], column: str = "score"):
@@ -532,7 +542,7 @@ def build_report(roots: Path | Sequence[Path], config: ReportConfig) -> Report:
             if any(r.method == m for r in task_runs)
         }
         report.final_scores[task], report.final_returns[task] = {}, {}
-        report.final_metrics[task] = {}
+        report.final_metrics[task], report.final_spread[task] = {}, {}
         budgets = [float(r.progress["env_steps"].iloc[-1]) for r in task_runs]
         # the grid holds every run's last evaluation, so each curve ends at its budget
         grid = np.union1d(np.linspace(0, max(budgets), config.points), budgets)
@@ -541,6 +551,7 @@ def build_report(roots: Path | Sequence[Path], config: ReportConfig) -> Report:
         for method in report.runs[task]:
             matrix, seeds = final_score_matrix(runs, method, [task])
             report.final_scores[task][method] = _estimate(matrix, iqm, config)
+            report.final_spread[task][method] = seed_spread(matrix[:, 0])
             returns, _ = final_score_matrix(runs, method, [task], "eval_return")
             report.final_returns[task][method] = _estimate(returns, iqm, config)
             report.final_metrics[task][method] = {
@@ -868,15 +879,16 @@ def _markdown(report: Report, figures: dict[str, str]) -> str:
         lines += [
             f"### {task}",
             "",
-            "| method | seeds | IQM score [95% CI] | IQM return [95% CI] | "
-            + " | ".join(f"IQM {c}" for c in columns)
-            + " |",
-            "|---|---|---|---|" + "---|" * len(columns),
+            "| method | seeds | IQM score [95% CI] | score std over seeds (min-max) | "
+            "IQM return [95% CI] | " + " | ".join(f"IQM {c}" for c in columns) + " |",
+            "|---|---|---|---|---|" + "---|" * len(columns),
         ]
         for method, estimate in per_method.items():
-            values = report.final_metrics[task][method]
+            values, spread = report.final_metrics[task][method], report.final_spread[task][method]
             lines.append(
                 f"| {method} | {len(report.runs[task][method])} | {estimate} | "
+                f"{'-' if spread['std'] is None else format(spread['std'], '.3g')} "
+                f"({spread['min']:.3g}-{spread['max']:.3g}) | "
                 f"{report.final_returns[task][method]} | "
                 + " | ".join(f"{values[c]:.3g}" for c in columns)
                 + " |"

@@ -128,6 +128,21 @@ def test_iqm_and_cis_equal_direct_rliable_calls(results, report):
     assert estimate.point == 1.0
 
 
+def test_the_spread_of_final_scores_over_seeds(results, report, tmp_path):
+    for task in (REACHER, BOX):
+        scores = final(results, task, "bb-trpl")
+        spread = report.final_spread[task]["bb-trpl"]
+        assert spread["std"] == pytest.approx(np.std(scores, ddof=1))
+        assert (spread["min"], spread["max"]) == pytest.approx((scores.min(), scores.max()))
+    one_seed = tmp_path / "one"
+    write_run(one_seed, REACHER, "et", 0, CURVES["et"](STEPS))
+    assert build_report(one_seed, ReportConfig(reps=20)).final_spread[REACHER]["et"] == {
+        "std": None,
+        "min": pytest.approx(0.9),
+        "max": pytest.approx(0.9),
+    }
+
+
 def test_env_steps_to_threshold_and_ratios(results, report):
     steps = report.steps_to_threshold[0.5][REACHER]
     assert steps == {"bb-trpl": 6000.0, "et": 2000.0, "ppo": None}
@@ -156,6 +171,8 @@ def test_the_report_files(results, report, tmp_path):
     text = path.read_text()
     assert "commit: test-commit" in text and "## Aggregate over tasks" in text
     assert f"| et | {report.aggregate['et']} |" in text
+    spread = report.final_spread[REACHER]["ppo"]
+    assert f"| {spread['std']:.3g} ({spread['min']:.3g}-{spread['max']:.3g}) |" in text
     data = json.loads((tmp_path / "out" / "report.json").read_text())
     assert (
         data["config"]["seed"] == 7 and data["steps_to_threshold"]["0.5"][REACHER]["et"] == 2000.0
