@@ -3,21 +3,26 @@
     python -m benchmarks.model_quality ROOT [ROOT ...]
 
 Per task, method and seed (every run folder with a ``progress.csv`` that has the model-quality
-columns, finished or not), from each run's rows after the seed phase (every row scores the
-episodes collected since the previous row, with the model as it was before training on them):
-the means of ``model_return_r2``, ``model_return_spearman`` and ``model_return_mae`` (return
-units), the same over the last 5 rows, and ``model_gap`` (mean of R_hat - R on the evaluation
-episodes; > 0: the policy looks better in the model than in the env) at the last row and its
-maximum. Prints a Markdown table.
+columns, finished or not: the table says which; the method named as the report names it,
+with a run's overrides, e.g. ``et[update=entropy-backprop]``), from each run's rows after the
+seed phase (every row scores the episodes collected since the previous row, with the model
+as it was before training on them): the means of ``model_return_r2``,
+``model_return_spearman`` and ``model_return_mae`` (return units), the same over the last 5
+rows, and ``model_gap`` (mean of R_hat - R on the evaluation episodes; > 0: the policy looks
+better in the model than in the env) at the last row and its maximum. Prints a Markdown table.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
 import pandas as pd
+
+from benchmarks.report import method_label
+from benchmarks.runner import CONFIG, DONE
 
 COLUMNS = ("model_return_r2", "model_return_spearman", "model_return_mae", "model_gap")
 
@@ -25,9 +30,10 @@ COLUMNS = ("model_return_r2", "model_return_spearman", "model_return_mae", "mode
 def quality_table(roots: list[Path]) -> list[str]:
     """The Markdown table (module docstring) of the runs under ``roots``."""
     lines = [
-        "| task | method | seed | env steps | rows | R² (all rows) | Spearman (all rows) | "
-        "MAE (all rows) | R² (last 5) | Spearman (last 5) | gap (last row) | gap (max) |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| task | method | seed | env steps | finished | rows | R² (all rows) | "
+        "Spearman (all rows) | MAE (all rows) | R² (last 5) | Spearman (last 5) | "
+        "gap (last row) | gap (max) |",
+        "|---|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for root in roots:
         for path in sorted(Path(root).glob("**/seed*/progress.csv")):
@@ -39,8 +45,13 @@ def quality_table(roots: list[Path]) -> list[str]:
                 continue
             last = rows.tail(5)
             task, method, seed = path.parts[-4], path.parts[-3], path.parts[-2][4:]
+            config = path.parent / CONFIG
+            if config.is_file():
+                method = method_label(json.loads(config.read_text())["spec"])
+            finished = "yes" if (path.parent / DONE).exists() else "no"
             lines.append(
-                f"| {task} | {method} | {seed} | {table.env_steps.iloc[-1]:,.0f} | {len(rows)} "
+                f"| {task} | {method} | {seed} | {table.env_steps.iloc[-1]:,.0f} | {finished} "
+                f"| {len(rows)} "
                 f"| {rows.model_return_r2.mean():.2f} | {rows.model_return_spearman.mean():.2f} "
                 f"| {rows.model_return_mae.mean():.1f} | {last.model_return_r2.mean():.2f} "
                 f"| {last.model_return_spearman.mean():.2f} | {rows.model_gap.iloc[-1]:.1f} "

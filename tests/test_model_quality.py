@@ -1,6 +1,7 @@
 """The world model's held-out return quality: the pure metrics and their logging in a run."""
 
 import csv
+import json
 import math
 
 import gymnasium
@@ -156,15 +157,23 @@ def test_the_quality_table_of_results_roots(tmp_path, capsys):
     lines += ["0,-100,nan,nan,nan,nan"]  # the seed phase: no model yet
     lines += [f"{k * 1000},-50,{0.1 * k},{0.2 * k},{10 - k},{k - 3}" for k in range(1, 7)]
     (run / "progress.csv").write_text("\n".join(lines) + "\n")
+    (run / "done").write_text("{}")
+    ablation = tmp_path / "ablations" / "Reacher5d-sparse" / "et" / "seed0"  # unfinished
+    ablation.mkdir(parents=True)
+    (ablation / "progress.csv").write_text("\n".join(lines) + "\n")
+    spec = {"method": "et", "overrides": {"update": "entropy-backprop"}}
+    (ablation / "config.json").write_text(json.dumps({"spec": spec}))
     other = tmp_path / "Reacher5d-sparse" / "bb-trpl" / "seed0"
     other.mkdir(parents=True)
     (other / "progress.csv").write_text("env_steps,eval_return\n0,-100\n")  # not an et run
     assert quality_main([str(tmp_path)]) == 0
     table = capsys.readouterr().out.splitlines()
-    assert len(table) == 3  # header, rule, the et run
+    assert len(table) == 4  # header, rule, the two et runs
     # all 6 rows: R² mean 0.35, Spearman 0.7, MAE 6.5; last 5: R² 0.4, Spearman 0.8; gap 3 / 3
-    assert table[2] == (
-        "| Reacher5d-sparse | et | 3 | 6,000 | 6 | 0.35 | 0.70 | 6.5 | 0.40 | 0.80 | 3.0 | 3.0 |"
+    numbers = "| 6 | 0.35 | 0.70 | 6.5 | 0.40 | 0.80 | 3.0 | 3.0 |"
+    assert table[2] == f"| Reacher5d-sparse | et | 3 | 6,000 | yes {numbers}"
+    assert table[3] == (
+        f"| Reacher5d-sparse | et[update=entropy-backprop] | 0 | 6,000 | no {numbers}"
     )
     with pytest.raises(SystemExit):
         quality_main([str(tmp_path / "nope")])
