@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from benchmarks.report import method_label
+from benchmarks.report import method_labels
 from benchmarks.runner import CONFIG, DONE
 
 COLUMNS = ("model_return_r2", "model_return_spearman", "model_return_mae", "model_gap")
@@ -35,28 +35,32 @@ def quality_table(roots: list[Path]) -> list[str]:
         "gap (last row) | gap (max) |",
         "|---|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    for root in roots:
-        for path in sorted(Path(root).glob("**/seed*/progress.csv")):
-            table = pd.read_csv(path)
-            if not set(COLUMNS) <= set(table.columns):  # not an et run
-                continue
-            rows = table.dropna(subset=["model_return_r2"])
-            if rows.empty:  # still in its seed phase
-                continue
-            last = rows.tail(5)
-            task, method, seed = path.parts[-4], path.parts[-3], path.parts[-2][4:]
-            config = path.parent / CONFIG
-            if config.is_file():
-                method = method_label(json.loads(config.read_text())["spec"])
-            finished = "yes" if (path.parent / DONE).exists() else "no"
-            lines.append(
-                f"| {task} | {method} | {seed} | {table.env_steps.iloc[-1]:,.0f} | {finished} "
-                f"| {len(rows)} "
-                f"| {rows.model_return_r2.mean():.2f} | {rows.model_return_spearman.mean():.2f} "
-                f"| {rows.model_return_mae.mean():.1f} | {last.model_return_r2.mean():.2f} "
-                f"| {last.model_return_spearman.mean():.2f} | {rows.model_gap.iloc[-1]:.1f} "
-                f"| {rows.model_gap.max():.1f} |"
-            )
+    paths = [path for root in roots for path in sorted(Path(root).glob("**/seed*/progress.csv"))]
+    specs = {
+        path: json.loads(config.read_text())["spec"]
+        for path in paths
+        if (config := path.parent / CONFIG).is_file()
+    }
+    labels = dict(zip(specs, method_labels(list(specs.values())), strict=True))
+    for path in paths:
+        table = pd.read_csv(path)
+        if not set(COLUMNS) <= set(table.columns):  # not an et run
+            continue
+        rows = table.dropna(subset=["model_return_r2"])
+        if rows.empty:  # still in its seed phase
+            continue
+        last = rows.tail(5)
+        task, seed = path.parts[-4], path.parts[-2][4:]
+        method = labels.get(path, path.parts[-3])  # the folder's name without a config.json
+        finished = "yes" if (path.parent / DONE).exists() else "no"
+        lines.append(
+            f"| {task} | {method} | {seed} | {table.env_steps.iloc[-1]:,.0f} | {finished} "
+            f"| {len(rows)} "
+            f"| {rows.model_return_r2.mean():.2f} | {rows.model_return_spearman.mean():.2f} "
+            f"| {rows.model_return_mae.mean():.1f} | {last.model_return_r2.mean():.2f} "
+            f"| {last.model_return_spearman.mean():.2f} | {rows.model_gap.iloc[-1]:.1f} "
+            f"| {rows.model_gap.max():.1f} |"
+        )
     return lines
 
 

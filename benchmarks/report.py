@@ -249,6 +249,16 @@ def method_label(spec: dict[str, Any]) -> str:
     return f"{spec['method']}[{shown}]"
 
 
+def method_labels(specs: Sequence[dict[str, Any]]) -> list[str]:
+    """Each run's method as a report of exactly these runs names it: a method's runs are told
+    apart by their overrides (:func:`method_label`) only where these differ among them, else
+    they keep the plain method name."""
+    variants: dict[str, set[str]] = {}
+    for spec in specs:
+        variants.setdefault(spec["method"], set()).add(method_label(spec))
+    return [method_label(s) if len(variants[s["method"]]) > 1 else s["method"] for s in specs]
+
+
 def run_dirs(root: Path) -> list[Path]:
     """The run folders (``seed<k>`` with a ``config.json``) at any depth under ``root``, or
     ``root`` itself if it is one: a results root, a task's or a method's folder inside it, or
@@ -278,13 +288,9 @@ def load_runs(
         for run_dir in run_dirs(root)
     ]
     specs = [(d, spec) for d, spec in specs if not config.tasks or spec["task"] in config.tasks]
-    variants: dict[str, set[str]] = {}
-    for _, spec in specs:
-        variants.setdefault(spec["method"], set()).add(method_label(spec))
+    labels = method_labels([spec for _, spec in specs])
     runs, unfinished, found = [], [], {}
-    for run_dir, spec in specs:
-        # a method's runs are told apart by their overrides only where these differ
-        label = method_label(spec) if len(variants[spec["method"]]) > 1 else spec["method"]
+    for (run_dir, spec), label in zip(specs, labels, strict=True):
         key = (spec["task"], label, int(spec["seed"]))
         if config.methods and label not in config.methods:
             continue

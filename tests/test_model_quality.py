@@ -158,6 +158,7 @@ def test_the_quality_table_of_results_roots(tmp_path, capsys):
     lines += [f"{k * 1000},-50,{0.1 * k},{0.2 * k},{10 - k},{k - 3}" for k in range(1, 7)]
     (run / "progress.csv").write_text("\n".join(lines) + "\n")
     (run / "done").write_text("{}")
+    (run / "config.json").write_text(json.dumps({"spec": {"method": "et"}}))
     ablation = tmp_path / "ablations" / "Reacher5d-sparse" / "et" / "seed0"  # unfinished
     ablation.mkdir(parents=True)
     (ablation / "progress.csv").write_text("\n".join(lines) + "\n")
