@@ -7,6 +7,7 @@
     python -m benchmarks run --sweep benchmarks/sweeps/example.toml [--workers N] ...
     python -m benchmarks report RESULTS_DIR [RESULTS_DIR ...] --out DIR [--reference et]
         [--threshold 0.5 ...] [--methods et bb-trpl] [--tasks Reacher5d-sparse ...]
+    python -m benchmarks status SWEEP.toml [SWEEP.toml ...] [--results DIR]
     python -m benchmarks list
 
 The sweep's fields are those of :class:`benchmarks.sweep.Sweep` (given here as flags, or in a
@@ -88,11 +89,28 @@ class ReportCommand:
 
 
 @dataclass(frozen=True)
+class StatusCommand:
+    """Where each run of one or more sweeps stands (done, running, failed, stopped, pending),
+    its last score, and the run time the rest needs, estimated from the runs already made;
+    reads the run directories only."""
+
+    sweeps: tyro.conf.Positional[tuple[Path, ...]]
+    """TOML sweep files"""
+    results: Path | None = None
+    """results root of every sweep given; None: each sweep file's, else runs/benchmarks"""
+
+
+@dataclass(frozen=True)
 class ListCommand:
     """List methods and tasks."""
 
 
-COMMANDS = {"run": RunCommand, "report": ReportCommand, "list": ListCommand}
+COMMANDS = {
+    "run": RunCommand,
+    "report": ReportCommand,
+    "status": StatusCommand,
+    "list": ListCommand,
+}
 
 
 class UsageError(ValueError):
@@ -138,6 +156,8 @@ def main(argv: list[str] | None = None) -> int:
             return _list()
         if isinstance(command, ReportCommand):
             return _report(command)
+        if isinstance(command, StatusCommand):
+            return _status(command)
         return _run(command)
     except UsageError as error:  # as tyro's own errors: one line, exit status 2
         print(f"{PROG}: error: {error}", file=sys.stderr)
@@ -170,6 +190,31 @@ def _report(command: ReportCommand) -> int:
     except ReportInputError as error:  # no runs, a run under two roots, a selection without runs
         raise UsageError(str(error)) from None
     print(f"report: {path}")
+    return 0
+
+
+def _status(command: StatusCommand) -> int:
+    from benchmarks.status import format_status, run_status, seconds_left, summary_line
+    from benchmarks.sweep import from_toml
+
+    if not command.sweeps:
+        raise UsageError("give one or more sweep files")
+    every: dict[Path, tuple] = {}  # a run two sweeps share counts once in the total
+    for path in command.sweeps:
+        try:
+            sweep, root = from_toml(path)
+        except ValueError as error:
+            raise UsageError(str(error)) from None
+        root = command.results or root or DEFAULT_RESULTS
+        statuses = [run_status(spec, root) for spec in sweep.specs()]
+        left = seconds_left(statuses)
+        print(format_status(f"{path}: {len(statuses)} runs under {root}", statuses, left))
+        every.update(
+            (s.spec.run_dir(root), (s, seconds)) for s, seconds in zip(statuses, left, strict=True)
+        )
+    if len(command.sweeps) > 1:
+        statuses, left = zip(*every.values(), strict=True)
+        print(f"all {len(every)} runs: {summary_line(statuses, left)}")
     return 0
 
 

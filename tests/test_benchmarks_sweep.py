@@ -13,6 +13,7 @@ from benchmarks.__main__ import main
 from benchmarks.executors import run_sweep
 from benchmarks.runner import locked
 from benchmarks.spec import RunSpec
+from benchmarks.status import run_status, seconds_left
 
 pytestmark = [pytest.mark.slow, pytest.mark.filterwarnings("ignore::UserWarning")]
 
@@ -151,8 +152,12 @@ def test_an_interrupted_sweep_resumes_where_it_stopped(tmp_path):
     run_dir = bb_trpl_spec().run_dir(root)
     assert not (run_dir / "done").exists()
     assert [r["env_steps"] for r in progress(run_dir)] == [0, 1000]
+    stopped = run_status(bb_trpl_spec(), root)  # what `python -m benchmarks status` shows
+    assert (stopped.state, stopped.env_steps, stopped.pid) == ("stopped", 1000, None)
+    assert seconds_left([stopped]) == [pytest.approx(stopped.wall_s)]  # own rate, 1000 left
     second = run_sweep([bb_trpl_spec()], root, workers=2, echo=lambda s: None)
     assert [o.status for o in second] == ["done"]
+    assert run_status(bb_trpl_spec(), root).state == "done"
 
     def returns(path):
         return [(r["env_steps"], r["eval_return"]) for r in progress(path)]

@@ -1,0 +1,218 @@
+"""Where each run of a sweep stands, and how much run time the rest needs on this machine.
+
+``python -m benchmarks status SWEEP.toml [SWEEP.toml ...]`` reads the run directories the
+sweeps name (:mod:`benchmarks.runner`) and never writes or locks them, so it is safe beside
+the sweeps it watches. A run is
+
+- ``done``: it has its ``done`` marker;
+- ``running``: the pid in its ``.lock`` is a live process (the lock file keeps the pid of its
+  last holder, so a pid the system has since reused reads as running);
+- ``failed``: it has an ``error.txt`` (its last attempt raised) and is not running;
+- ``stopped``: it has evaluations but is neither of the above (interrupted, or its process
+  died): rerunning the sweep resumes it from its checkpoint;
+- ``pending``: nothing of it exists yet.
+
+Time left of a run (seconds of one worker) is read off its siblings, the sweep's runs of the
+same task, method, overrides and budget: the finished siblings' mean wall clock from the
+env-step count the run has reached to their budget (a run's wall clock per env step is not
+constant: an ``et`` run's seed phase is cheap). Without a finished sibling it is extrapolated
+linearly from the run's own rate, or, for a pending run, from its started siblings' rates;
+with neither it is unknown. Times measured on another machine (a run resumed elsewhere) are
+taken as they are.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks.recorder import PROGRESS
+from benchmarks.runner import DONE, ERROR, LOCK
+from benchmarks.scores import scores
+from benchmarks.spec import RunSpec
+from benchmarks.tasks import get_task
+
+STATES = ("done", "running", "failed", "stopped", "pending")
+
+
+@dataclass(frozen=True)
+class RunStatus:
+    """One run as its directory shows it.
+
+    Attributes:
+        spec: the run.
+        state: one of :data:`STATES` (module docstring).
+        env_steps: env steps at its last evaluation (0 without one).
+        wall_s: its wall clock at that evaluation, seconds, all attempts.
+        score: the score of that evaluation (:func:`benchmarks.scores.scores`), None without one.
+        pid: the live process running it, else None.
+        error: the last line of ``error.txt`` for a failed run, else "".
+        curve: ``(env_steps, wall_s)`` of every evaluation, shape ``(n, 2)``.
+    """
+
+    spec: RunSpec
+    state: str
+    env_steps: int
+    wall_s: float
+    score: float | None
+    pid: int | None
+    error: str
+    curve: np.ndarray
+
+
+def run_status(spec: RunSpec, root: Path) -> RunStatus:
+    """``spec``'s run under the results root ``root``, read from its directory."""
+    directory = spec.run_dir(root)
+    rows = _progress_rows(directory / PROGRESS)
+    curve = np.array([[row["env_steps"], row["wall_s"]] for row in rows], dtype=np.float64)
+    curve = curve.reshape(-1, 2)
+    pid = _live_pid(directory / LOCK)
+    error = ""
+    if (directory / DONE).exists():
+        state = "done"
+    elif pid is not None:
+        state = "running"
+    elif (directory / ERROR).exists():
+        state = "failed"
+        lines = (directory / ERROR).read_text(errors="replace").strip().splitlines()
+        error = lines[-1] if lines else ""
+    else:
+        state = "stopped" if rows else "pending"
+    score = None
+    if rows:
+        last = rows[-1]
+        returns = np.array([last.get("eval_return", math.nan)])
+        successes = np.array([last.get("eval_success", math.nan)])
+        score = float(scores(get_task(spec.task), returns, successes)[0])
+    return RunStatus(
+        spec=spec,
+        state=state,
+        env_steps=int(curve[-1, 0]) if rows else 0,
+        wall_s=float(curve[-1, 1]) if rows else 0.0,
+        score=score,
+        pid=pid if state == "running" else None,
+        error=error,
+        curve=curve,
+    )
+
+
+def seconds_left(statuses: Sequence[RunStatus]) -> list[float | None]:
+    """Estimated seconds each run still needs to its budget (module docstring), in order;
+    0 for a done run, None where nothing to estimate from exists."""
+    groups: dict[tuple, list[RunStatus]] = {}
+    for status in statuses:
+        groups.setdefault(_sibling_key(status.spec), []).append(status)
+    return [_seconds_left(status, groups[_sibling_key(status.spec)]) for status in statuses]
+
+
+def _sibling_key(spec: RunSpec) -> tuple:
+    return spec.task, spec.method, json.dumps(spec.overrides, sort_keys=True), spec.env_steps
+
+
+def _seconds_left(status: RunStatus, siblings: list[RunStatus]) -> float | None:
+    if status.state == "done":
+        return 0.0
+    budget, reached = status.spec.env_steps, status.env_steps
+    finished = [s.curve for s in siblings if s.state == "done" and len(s.curve)]
+    if finished:
+        left = [
+            np.interp(budget, c[:, 0], c[:, 1]) - np.interp(reached, c[:, 0], c[:, 1])
+            for c in finished
+        ]
+        return max(float(np.mean(left)), 0.0)
+    if reached > 0:
+        rates = [status.wall_s / reached]
+    else:
+        rates = [s.wall_s / s.env_steps for s in siblings if s.env_steps > 0]
+    if not rates:
+        return None
+    return float(np.mean(rates)) * (budget - reached)
+
+
+def _progress_rows(path: Path) -> list[dict[str, float]]:
+    if not path.exists():
+        return []
+    with path.open(newline="") as file:
+        return [
+            {k: float(v) if v not in ("", None) else math.nan for k, v in row.items()}
+            for row in csv.DictReader(file)
+        ]
+
+
+def _live_pid(lock: Path) -> int | None:
+    try:
+        pid = int(lock.read_text().strip())
+    except (OSError, ValueError):
+        return None
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return None
+    except PermissionError:  # alive, another user's
+        return pid
+    return pid
+
+
+def format_status(title: str, statuses: Sequence[RunStatus], left: Sequence[float | None]) -> str:
+    """A plain-text table of ``statuses`` with their ``left`` seconds under ``title``, and a
+    count line."""
+    header = ("run", "state", "env steps", "score", "wall clock", "left (est.)")
+    rows = [header]
+    for status, seconds in zip(statuses, left, strict=True):
+        state = status.state
+        if status.pid is not None:
+            state += f" (pid {status.pid})"
+        if status.error:
+            state += f": {status.error}"
+        rows.append(
+            (
+                status.spec.name,
+                state,
+                f"{status.env_steps:,} / {status.spec.env_steps:,}",
+                "" if status.score is None else f"{status.score:.3g}",
+                _duration(status.wall_s) if status.env_steps else "",
+                ""
+                if status.state == "done"
+                else ("unknown" if seconds is None else _duration(seconds)),
+            )
+        )
+    widths = [max(len(row[i]) for row in rows) for i in range(len(header))]
+    lines = [title]
+    lines += [
+        "  " + "  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)).rstrip()
+        for row in rows
+    ]
+    lines.append("  " + summary_line(statuses, left))
+    return "\n".join(lines)
+
+
+def summary_line(statuses: Sequence[RunStatus], left: Sequence[float | None]) -> str:
+    """``"<n> done, <n> running, ...; left ≈ <h> core-hours"``, and how many runs have no
+    estimate (:func:`seconds_left`)."""
+    counts = {state: 0 for state in STATES}
+    for status in statuses:
+        counts[status.state] += 1
+    text = ", ".join(f"{n} {state}" for state, n in counts.items() if n)
+    known = [s for s in left if s is not None]
+    unknown = len(left) - len(known)
+    if not known:
+        return text + "; time left unknown (no run of their kind has evaluated yet)"
+    text += f"; left ≈ {sum(known) / 3600:.1f} core-hours"
+    if unknown:
+        text += f" (+ {unknown} run{'s' * (unknown > 1)} with nothing to estimate from)"
+    return text
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 60:
+        return f"{seconds:.0f} s"
+    if seconds < 3600:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"

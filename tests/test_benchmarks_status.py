@@ -1,0 +1,136 @@
+"""``python -m benchmarks status``: run states read from run directories, time-left estimates."""
+
+from __future__ import annotations
+
+import csv
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from benchmarks.__main__ import main
+from benchmarks.recorder import progress_columns
+from benchmarks.scores import scores
+from benchmarks.spec import RunSpec
+from benchmarks.status import format_status, run_status, seconds_left, summary_line
+from benchmarks.tasks import get_task
+
+TASK = "Reacher5d-sparse"
+
+
+def spec(seed: int, method: str = "bb-trpl", overrides=()) -> RunSpec:
+    return RunSpec(method, TASK, seed, env_steps=100, eval_every=50, overrides=overrides)
+
+
+def write_progress(run_dir, curve, eval_return=-50.0) -> None:
+    """A progress.csv with evaluations at ``curve``'s ``(env_steps, wall_s)``."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    columns = progress_columns(get_task(TASK))
+    with (run_dir / "progress.csv").open("w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=columns)
+        writer.writeheader()
+        for env_steps, wall_s in curve:
+            row = dict.fromkeys(columns, "nan")
+            row.update(env_steps=env_steps, wall_s=wall_s, eval_return=eval_return)
+            writer.writerow(row)
+
+
+def dead_pid() -> int:
+    process = subprocess.Popen([sys.executable, "-c", "pass"])
+    process.wait()
+    return process.pid
+
+
+def test_states_come_from_markers_locks_and_progress(tmp_path):
+    write_progress(spec(0).run_dir(tmp_path), [(0, 0.0), (50, 10.0), (100, 40.0)])
+    (spec(0).run_dir(tmp_path) / "done").write_text("{}\n")
+    write_progress(spec(1).run_dir(tmp_path), [(0, 0.0), (50, 12.0)])
+    (spec(1).run_dir(tmp_path) / ".lock").write_text(f"{dead_pid()}\n")  # its process died
+    write_progress(spec(2).run_dir(tmp_path), [(0, 0.0)])
+    (spec(2).run_dir(tmp_path) / ".lock").write_text(f"{os.getpid()}\n")
+    spec(3).run_dir(tmp_path).mkdir(parents=True)
+    (spec(3).run_dir(tmp_path) / "error.txt").write_text("Traceback ...\nValueError: bad\n")
+
+    statuses = [run_status(spec(seed), tmp_path) for seed in range(5)]
+    assert [s.state for s in statuses] == ["done", "stopped", "running", "failed", "pending"]
+    assert [s.env_steps for s in statuses] == [100, 50, 0, 0, 0]
+    assert statuses[2].pid == os.getpid() and statuses[1].pid is None
+    assert statuses[3].error == "ValueError: bad"
+    expected = scores(get_task(TASK), np.array([-50.0]), np.array([np.nan]))[0]
+    assert statuses[0].score == pytest.approx(expected) and statuses[4].score is None
+    assert summary_line(statuses[4:], [None]) == (
+        "1 pending; time left unknown (no run of their kind has evaluated yet)"
+    )
+
+
+def test_time_left_follows_the_finished_siblings_curve(tmp_path):
+    # the finished run took 10 s for its first 50 env steps and 30 s for the next 50
+    write_progress(spec(0).run_dir(tmp_path), [(0, 0.0), (50, 10.0), (100, 40.0)])
+    (spec(0).run_dir(tmp_path) / "done").write_text("{}\n")
+    write_progress(spec(1).run_dir(tmp_path), [(0, 0.0), (50, 12.0)])
+    write_progress(spec(2).run_dir(tmp_path), [(0, 0.0), (25, 4.0)])
+    other = spec(4, overrides=(("episodes_per_iteration", 5),))  # not a sibling
+    statuses = [run_status(s, tmp_path) for s in (spec(0), spec(1), spec(2), spec(3), other)]
+
+    left = seconds_left(statuses)
+    assert left[:4] == [0.0, pytest.approx(30.0), pytest.approx(35.0), pytest.approx(40.0)]
+    assert left[4] is None  # pending, and no run of its kind has started
+    assert summary_line(statuses, left) == (
+        "1 done, 2 stopped, 2 pending; left ≈ 0.0 core-hours "
+        "(+ 1 run with nothing to estimate from)"
+    )
+
+
+def test_without_a_finished_sibling_time_left_is_extrapolated_from_the_rates(tmp_path):
+    write_progress(spec(0).run_dir(tmp_path), [(0, 0.0), (50, 20.0)])  # 0.4 s per env step
+    write_progress(spec(1).run_dir(tmp_path), [(0, 0.0), (25, 5.0)])  # 0.2 s per env step
+    statuses = [run_status(spec(seed), tmp_path) for seed in range(3)]
+    assert seconds_left(statuses) == [
+        pytest.approx(20.0),  # its own rate over the 50 env steps left
+        pytest.approx(15.0),
+        pytest.approx(30.0),  # pending: the started runs' mean rate over the whole budget
+    ]
+
+
+def test_the_table_names_every_run_with_its_state_and_estimate(tmp_path):
+    write_progress(spec(0).run_dir(tmp_path), [(0, 0.0), (50, 7200.0)])
+    statuses = [run_status(spec(seed), tmp_path) for seed in range(2)]
+    text = format_status("sweep.toml", statuses, seconds_left(statuses))
+    lines = text.splitlines()
+    assert lines[0] == "sweep.toml" and lines[1].split() == [
+        "run",
+        "state",
+        "env",
+        "steps",
+        "score",
+        "wall",
+        "clock",
+        "left",
+        "(est.)",
+    ]
+    assert lines[2].split()[:4] == [spec(0).name, "stopped", "50", "/"]
+    assert lines[2].split()[-4:] == ["2.0", "h", "2.0", "h"]
+    assert lines[3].split()[:2] == [spec(1).name, "pending"] and lines[3].endswith("4.0 h")
+    assert lines[4] == "  1 stopped, 1 pending; left ≈ 6.0 core-hours"
+
+
+def test_the_cli_reads_a_sweep_file_and_its_results_root(tmp_path, capsys):
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text(
+        f'methods = ["bb-trpl"]\ntasks = ["{TASK}"]\nseeds = [0, 1]\nenv_steps = 100\n'
+        'eval_every = 50\nresults = "out"\n'
+    )
+    write_progress(spec(0).run_dir(tmp_path / "out"), [(0, 0.0), (50, 30.0)])
+    assert main(["status", str(sweep), str(sweep)]) == 0
+    out = capsys.readouterr().out
+    assert f"{sweep}: 2 runs under {tmp_path / 'out'}" in out
+    assert "1 stopped, 1 pending; left ≈ 0.0 core-hours" in out
+    assert out.rstrip().splitlines()[-1].startswith("all 2 runs: 1 stopped, 1 pending")
+
+    (tmp_path / "bad.toml").write_text("methods = 3\n")
+    with pytest.raises(SystemExit) as exit_info:
+        main(["status", str(tmp_path / "bad.toml")])
+    assert exit_info.value.code == 2
+    assert "sweep file" in capsys.readouterr().err
