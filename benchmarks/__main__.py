@@ -199,22 +199,24 @@ def _status(command: StatusCommand) -> int:
 
     if not command.sweeps:
         raise UsageError("give one or more sweep files")
-    every: dict[Path, tuple] = {}  # a run two sweeps share counts once in the total
+    read = []
     for path in command.sweeps:
         try:
             sweep, root = from_toml(path)
         except ValueError as error:
             raise UsageError(str(error)) from None
         root = command.results or root or DEFAULT_RESULTS
-        statuses = [run_status(spec, root) for spec in sweep.specs()]
-        left = seconds_left(statuses)
+        read.append((path, root, [run_status(spec, root) for spec in sweep.specs()]))
+    # estimated over every run given (an ablation's time from its reference runs), each once
+    every = {s.spec.run_dir(root): s for _, root, statuses in read for s in statuses}
+    left_of = dict(zip(every, seconds_left(list(every.values())), strict=True))
+    for path, root, statuses in read:
+        left = [left_of[s.spec.run_dir(root)] for s in statuses]
         print(format_status(f"{path}: {len(statuses)} runs under {root}", statuses, left))
-        every.update(
-            (s.spec.run_dir(root), (s, seconds)) for s, seconds in zip(statuses, left, strict=True)
+    if len(read) > 1:
+        print(
+            f"all {len(every)} runs: {summary_line(list(every.values()), list(left_of.values()))}"
         )
-    if len(command.sweeps) > 1:
-        statuses, left = zip(*every.values(), strict=True)
-        print(f"all {len(every)} runs: {summary_line(statuses, left)}")
     return 0
 
 

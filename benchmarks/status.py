@@ -12,12 +12,15 @@ the sweeps it watches. A run is
   died): rerunning the sweep resumes it from its checkpoint;
 - ``pending``: nothing of it exists yet.
 
-Time left of a run (seconds of one worker) is read off its siblings, the sweep's runs of the
-same task, method, overrides and budget: the finished siblings' mean wall clock from the
-env-step count the run has reached to their budget (a run's wall clock per env step is not
-constant: an ``et`` run's seed phase is cheap). Without a finished sibling it is extrapolated
-linearly from the run's own rate, or, for a pending run, from its started siblings' rates;
-with neither it is unknown. Times measured on another machine (a run resumed elsewhere) are
+Time left of a run (seconds of one worker) is read off the finished runs among those given:
+its siblings' (same task, method, overrides and budget) mean wall clock from the env-step
+count the run has reached to their budget (a run's wall clock per env step is not constant:
+an ``et`` run's seed phase is cheap, so a linear guess from a young run is short). Without a
+finished sibling, runs of the same task, method and budget with other overrides (an
+ablation's reference runs) give that curve, scaled by the run's own wall clock over theirs
+at the env steps it has reached. Without either it is extrapolated linearly from the run's
+own rate, or, for a pending run, from its started siblings' mean rate; with nothing of its
+kind started it is unknown. Times measured on another machine (a run resumed elsewhere) are
 taken as they are.
 """
 
@@ -106,34 +109,46 @@ def run_status(spec: RunSpec, root: Path) -> RunStatus:
 def seconds_left(statuses: Sequence[RunStatus]) -> list[float | None]:
     """Estimated seconds each run still needs to its budget (module docstring), in order;
     0 for a done run, None where nothing to estimate from exists."""
-    groups: dict[tuple, list[RunStatus]] = {}
+    finished: dict[tuple, list[np.ndarray]] = {}
     for status in statuses:
-        groups.setdefault(_sibling_key(status.spec), []).append(status)
-    return [_seconds_left(status, groups[_sibling_key(status.spec)]) for status in statuses]
+        if status.state == "done" and len(status.curve):
+            for key in (_sibling_key(status.spec), _kin_key(status.spec)):
+                finished.setdefault(key, []).append(status.curve)
+    rates: dict[tuple, list[float]] = {}
+    for status in statuses:
+        if status.env_steps > 0:
+            rates.setdefault(_sibling_key(status.spec), []).append(status.wall_s / status.env_steps)
+    return [_seconds_left(status, finished, rates) for status in statuses]
 
 
 def _sibling_key(spec: RunSpec) -> tuple:
     return spec.task, spec.method, json.dumps(spec.overrides, sort_keys=True), spec.env_steps
 
 
-def _seconds_left(status: RunStatus, siblings: list[RunStatus]) -> float | None:
+def _kin_key(spec: RunSpec) -> tuple:
+    """Runs of the same task, method and budget, whatever their overrides."""
+    return spec.task, spec.method, None, spec.env_steps
+
+
+def _seconds_left(
+    status: RunStatus, finished: dict[tuple, list[np.ndarray]], rates: dict[tuple, list[float]]
+) -> float | None:
     if status.state == "done":
         return 0.0
     budget, reached = status.spec.env_steps, status.env_steps
-    finished = [s.curve for s in siblings if s.state == "done" and len(s.curve)]
-    if finished:
-        left = [
-            np.interp(budget, c[:, 0], c[:, 1]) - np.interp(reached, c[:, 0], c[:, 1])
-            for c in finished
-        ]
-        return max(float(np.mean(left)), 0.0)
+    siblings = finished.get(_sibling_key(status.spec))
+    kin = finished.get(_kin_key(status.spec))
+    for curves, scaled in ((siblings, False), (kin, True)):
+        if not curves:
+            continue
+        at_budget = np.mean([np.interp(budget, c[:, 0], c[:, 1]) for c in curves])
+        at_reached = np.mean([np.interp(reached, c[:, 0], c[:, 1]) for c in curves])
+        scale = status.wall_s / at_reached if scaled and reached and at_reached > 0 else 1.0
+        return max(float(scale * (at_budget - at_reached)), 0.0)
     if reached > 0:
-        rates = [status.wall_s / reached]
-    else:
-        rates = [s.wall_s / s.env_steps for s in siblings if s.env_steps > 0]
-    if not rates:
-        return None
-    return float(np.mean(rates)) * (budget - reached)
+        return status.wall_s / reached * (budget - reached)
+    started = rates.get(_sibling_key(status.spec))
+    return float(np.mean(started)) * budget if started else None
 
 
 def _progress_rows(path: Path) -> list[dict[str, float]]:

@@ -71,16 +71,23 @@ def test_time_left_follows_the_finished_siblings_curve(tmp_path):
     (spec(0).run_dir(tmp_path) / "done").write_text("{}\n")
     write_progress(spec(1).run_dir(tmp_path), [(0, 0.0), (50, 12.0)])
     write_progress(spec(2).run_dir(tmp_path), [(0, 0.0), (25, 4.0)])
-    other = spec(4, overrides=(("episodes_per_iteration", 5),))  # not a sibling
-    statuses = [run_status(s, tmp_path) for s in (spec(0), spec(1), spec(2), spec(3), other)]
+    statuses = [run_status(spec(seed), tmp_path) for seed in range(4)]
 
     left = seconds_left(statuses)
-    assert left[:4] == [0.0, pytest.approx(30.0), pytest.approx(35.0), pytest.approx(40.0)]
-    assert left[4] is None  # pending, and no run of its kind has started
-    assert summary_line(statuses, left) == (
-        "1 done, 2 stopped, 2 pending; left ≈ 0.0 core-hours "
-        "(+ 1 run with nothing to estimate from)"
-    )
+    assert left == [0.0, pytest.approx(30.0), pytest.approx(35.0), pytest.approx(40.0)]
+    assert summary_line(statuses, left) == "1 done, 2 stopped, 1 pending; left ≈ 0.0 core-hours"
+
+
+def test_an_ablation_without_finished_runs_follows_its_reference_runs_scaled(tmp_path):
+    write_progress(spec(0).run_dir(tmp_path), [(0, 0.0), (50, 10.0), (100, 40.0)])
+    (spec(0).run_dir(tmp_path) / "done").write_text("{}\n")
+    ablation = (("episodes_per_iteration", 5),)
+    write_progress(spec(1, overrides=ablation).run_dir(tmp_path), [(0, 0.0), (50, 20.0)])
+    other_task = RunSpec("bb-trpl", "HopperJump-nonmarkov", 3, env_steps=100, eval_every=50)
+    runs = [spec(0), spec(1, overrides=ablation), spec(2, overrides=ablation), other_task]
+    left = seconds_left([run_status(s, tmp_path) for s in runs])
+    # twice as slow as the reference at 50 env steps: twice its 30 s from there; pending: 40 s
+    assert left == [0.0, pytest.approx(60.0), pytest.approx(40.0), None]
 
 
 def test_without_a_finished_sibling_time_left_is_extrapolated_from_the_rates(tmp_path):
