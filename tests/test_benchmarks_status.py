@@ -141,3 +141,7 @@ def test_the_cli_reads_a_sweep_file_and_its_results_root(tmp_path, capsys):
         main(["status", str(tmp_path / "bad.toml")])
     assert exit_info.value.code == 2
     assert "sweep file" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_info:
+        main(["status"])
+    assert exit_info.value.code == 2
+    assert "give one or more sweep files" in capsys.readouterr().err
