@@ -207,7 +207,10 @@ def _status(command: StatusCommand) -> int:
         except ValueError as error:
             raise UsageError(str(error)) from None
         root = command.results or root or DEFAULT_RESULTS
-        read.append((path, root, [run_status(spec, root) for spec in sweep.specs()]))
+        try:
+            read.append((path, root, [run_status(spec, root) for spec in sweep.specs()]))
+        except ValueError as error:  # a progress.csv of another harness version
+            raise UsageError(str(error)) from None
     # estimated over every run given (an ablation's time from its reference runs), each once
     every = {s.spec.run_dir(root): s for _, root, statuses in read for s in statuses}
     left_of = dict(zip(every, seconds_left(list(every.values())), strict=True))

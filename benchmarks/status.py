@@ -26,9 +26,7 @@ taken as they are.
 
 from __future__ import annotations
 
-import csv
 import json
-import math
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -36,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.recorder import PROGRESS
+from benchmarks.recorder import PROGRESS, ProgressLog, progress_columns
 from benchmarks.runner import DONE, ERROR, LOCK
 from benchmarks.scores import scores
 from benchmarks.spec import RunSpec
@@ -71,9 +69,14 @@ class RunStatus:
 
 
 def run_status(spec: RunSpec, root: Path) -> RunStatus:
-    """``spec``'s run under the results root ``root``, read from its directory."""
-    directory = spec.run_dir(root)
-    rows = _progress_rows(directory / PROGRESS)
+    """``spec``'s run under the results root ``root``, read from its directory.
+
+    Raises:
+        ValueError: its ``progress.csv`` has other columns than the task's (another version
+            of the harness wrote it).
+    """
+    directory, task = spec.run_dir(root), get_task(spec.task)
+    rows = ProgressLog(directory / PROGRESS, progress_columns(task), more_columns=True).rows
     curve = np.array([[row["env_steps"], row["wall_s"]] for row in rows], dtype=np.float64)
     curve = curve.reshape(-1, 2)
     pid = _live_pid(directory / LOCK)
@@ -91,9 +94,9 @@ def run_status(spec: RunSpec, root: Path) -> RunStatus:
     score = None
     if rows:
         last = rows[-1]
-        returns = np.array([last.get("eval_return", math.nan)])
-        successes = np.array([last.get("eval_success", math.nan)])
-        score = float(scores(get_task(spec.task), returns, successes)[0])
+        returns = np.array([last["eval_return"]])
+        successes = np.array([last["eval_success"]])
+        score = float(scores(task, returns, successes)[0])
     return RunStatus(
         spec=spec,
         state=state,
@@ -149,16 +152,6 @@ def _seconds_left(
         return status.wall_s / reached * (budget - reached)
     started = rates.get(_sibling_key(status.spec))
     return float(np.mean(started)) * budget if started else None
-
-
-def _progress_rows(path: Path) -> list[dict[str, float]]:
-    if not path.exists():
-        return []
-    with path.open(newline="") as file:
-        return [
-            {k: float(v) if v not in ("", None) else math.nan for k, v in row.items()}
-            for row in csv.DictReader(file)
-        ]
 
 
 def _live_pid(lock: Path) -> int | None:

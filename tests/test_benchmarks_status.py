@@ -141,6 +141,12 @@ def test_the_cli_reads_a_sweep_file_and_its_results_root(tmp_path, capsys):
         main(["status", str(tmp_path / "bad.toml")])
     assert exit_info.value.code == 2
     assert "sweep file" in capsys.readouterr().err
+    foreign = spec(1).run_dir(tmp_path / "out") / "progress.csv"
+    foreign.parent.mkdir(parents=True)
+    foreign.write_text("env_steps,return\n0,1.0\n")  # another harness version's columns
+    with pytest.raises(SystemExit) as exit_info:
+        main(["status", str(sweep)])
+    assert exit_info.value.code == 2 and str(foreign) in capsys.readouterr().err
     with pytest.raises(SystemExit) as exit_info:
         main(["status"])
     assert exit_info.value.code == 2
