@@ -17,8 +17,10 @@ Statistics follow Agarwal et al. (2021) through rliable, on the scores of
 - final score of a run: the score of its last evaluation;
 - per task and aggregated over the tasks that every method has and that have normalised
   scores: IQM (``metrics.aggregate_iqm``) with a 95% percentile stratified bootstrap CI
-  (``library.get_interval_estimates``); aggregates use the seeds a method has on all those
-  tasks;
+  (``library.get_interval_estimates``); aggregates use every run a method has on those
+  tasks, each task weighing the same (:func:`balanced`) — where tasks have different numbers
+  of runs, which rliable's bootstrap cannot take, the same bootstrap is drawn here
+  (:func:`seeded_interval`);
 - sample-efficiency curves: each run's score carried forward from its last evaluation at or
   before each point of a grid of ``points`` env-step counts from 0 to the task's largest
   budget, plus every run's last evaluation (each curve ends at its budget); per method,
@@ -38,9 +40,9 @@ Statistics follow Agarwal et al. (2021) through rliable, on the scores of
 
 rliable draws its bootstrap indices from NumPy's global generator, so every estimate here is
 made right after ``np.random.seed(config.seed)`` (one rliable call per method or pair, the
-generator's previous state restored afterwards); the threshold ratios draw from
-``np.random.default_rng(config.seed)``, one per ratio: the same data and seed give the same
-CIs.
+generator's previous state restored afterwards); the threshold ratios and the estimates over
+tasks with different numbers of runs draw from ``np.random.default_rng(config.seed)``, one
+per estimate: the same data and seed give the same CIs.
 """
 
 from __future__ import annotations
@@ -157,11 +159,12 @@ class Curve:
 class Pair:
     """The reference against one method over the tasks both have, at their common budget:
     ``env_steps`` (the smallest final count among their runs on ``tasks``), the seeds each
-    has on all those tasks, both IQM scores and P(reference > method)."""
+    has on each of those tasks (method -> one list per task), both IQM scores and
+    P(reference > method)."""
 
     tasks: list[str]
     env_steps: float
-    seeds: dict[str, list[int]]
+    seeds: dict[str, list[list[int]]]
     scores: dict[str, Estimate]
     improvement: Estimate
 
@@ -352,25 +355,60 @@ def improvement(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return np.array([metrics.probability_of_improvement(x, y)])
 
 
+#: one sample of a method's values: an array per task, runs first, ``(n_t, ...)``; tasks
+#: may have different numbers of runs
+PerTask = list[np.ndarray]
+
+
+def balanced(per_task: PerTask) -> np.ndarray:
+    """``(L, tasks, ...)`` array of per-task values in which each task weighs the same: task
+    t's ``n_t`` runs each repeated ``L / n_t`` times, ``L`` the least common multiple of the
+    counts. With equal counts, the plain ``(n, tasks, ...)`` stack; any statistic over the
+    runs x tasks matrix (IQM, fraction above tau, per-task probability of improvement) then
+    reads a ragged sample as rliable reads a full one."""
+    size = math.lcm(*(len(values) for values in per_task))
+    return np.stack([np.repeat(values, size // len(values), axis=0) for values in per_task], 1)
+
+
+def resample(per_task: PerTask, rng: np.random.Generator) -> PerTask:
+    """One stratified bootstrap draw: each task's runs drawn with replacement within it."""
+    return [values[rng.integers(0, len(values), len(values))] for values in per_task]
+
+
 def seeded_interval(
-    data: np.ndarray | list[np.ndarray], func: Callable, config: ReportConfig
+    samples: Sequence[PerTask], func: Callable, config: ReportConfig
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``rly.get_interval_estimates`` of one entry right after ``np.random.seed(config.seed)``.
+    """Point estimate ``(k,)`` and 95% percentile stratified bootstrap CI bounds ``(2, k)`` of
+    ``func`` (called with one :func:`balanced` array per sample) over ``config.reps``
+    replicates, each sample resampled independently.
 
-    Returns the point estimates ``(k,)`` and the CI bounds ``(2, k)``.
+    Where every sample has the same number of runs on each task this is exactly
+    ``rly.get_interval_estimates`` right after ``np.random.seed(config.seed)``. rliable's
+    bootstrap needs a full runs x tasks matrix, so where tasks have different numbers of runs
+    the same bootstrap is drawn here, from ``np.random.default_rng(config.seed)``: resample
+    within each task, then :func:`balanced`, then ``func``; percentiles as arch takes them.
     """
-    # rliable's bootstrap draws from NumPy's legacy global generator: seed that one.
-    state = np.random.get_state()  # noqa: NPY002
-    try:
-        np.random.seed(config.seed)  # noqa: NPY002
-        point, interval = rly.get_interval_estimates({"x": data}, func, reps=config.reps)
-    finally:
-        np.random.set_state(state)  # noqa: NPY002
-    return np.asarray(point["x"]), np.asarray(interval["x"])
+    if all(len({len(values) for values in sample}) == 1 for sample in samples):
+        matrices = [np.stack(sample, axis=1) for sample in samples]
+        # rliable's bootstrap draws from NumPy's legacy global generator: seed that one.
+        state = np.random.get_state()  # noqa: NPY002
+        try:
+            np.random.seed(config.seed)  # noqa: NPY002
+            data = matrices[0] if len(matrices) == 1 else matrices  # rliable's own dispatch
+            point, interval = rly.get_interval_estimates({"x": data}, func, reps=config.reps)
+        finally:
+            np.random.set_state(state)  # noqa: NPY002
+        return np.asarray(point["x"]), np.asarray(interval["x"])
+    rng = np.random.default_rng(config.seed)
+    point = func(*(balanced(sample) for sample in samples))
+    replicates = np.stack(
+        [func(*(balanced(resample(sample, rng)) for sample in samples)) for _ in range(config.reps)]
+    )
+    return np.asarray(point), np.percentile(replicates, [2.5, 97.5], axis=0)
 
 
-def _estimate(data, func, config) -> Estimate:
-    point, interval = seeded_interval(data, func, config)
+def _estimate(samples: Sequence[PerTask], func, config) -> Estimate:
+    point, interval = seeded_interval(samples, func, config)
     return Estimate(float(point[0]), float(interval[0, 0]), float(interval[1, 0]))
 
 
@@ -381,15 +419,20 @@ def seed_spread(scores: np.ndarray) -> dict[str, float | None]:
     return {"std": std, "min": float(np.min(scores)), "max": float(np.max(scores))}
 
 
-def final_score_matrix(runs: list[Run], method: str, tasks: list[str], column: str = "score"):
-    """``(runs, tasks)`` final values of ``column`` for ``method`` over the seeds it has on
-    every task of ``tasks``, and those seeds."""
-    by_task = {t: {r.seed: r for r in runs if r.method == method and r.task == t} for t in tasks}
-    seeds = sorted(set.intersection(*(set(s) for s in by_task.values()))) if tasks else []
-    matrix = np.array(
-        [[by_task[t][s].progress[column].iloc[-1] for t in tasks] for s in seeds], dtype=np.float64
-    ).reshape(len(seeds), len(tasks))
-    return matrix, seeds
+def runs_by_task(runs: list[Run], method: str, tasks: Sequence[str]) -> list[list[Run]]:
+    """Per task of ``tasks``, ``method``'s runs there in seed order (every seed it has)."""
+    return [
+        sorted((r for r in runs if r.method == method and r.task == t), key=lambda r: r.seed)
+        for t in tasks
+    ]
+
+
+def final_values(per_task_runs: list[list[Run]], column: str = "score") -> PerTask:
+    """The final value of ``column`` of each run, ``(n_t,)`` per task."""
+    return [
+        np.array([r.progress[column].iloc[-1] for r in task_runs], dtype=np.float64)
+        for task_runs in per_task_runs
+    ]
 
 
 def carried_forward(run: Run, grid: np.ndarray) -> np.ndarray:
@@ -401,37 +444,42 @@ def carried_forward(run: Run, grid: np.ndarray) -> np.ndarray:
     return np.where(index >= 0, values, np.nan)
 
 
-def curve_values(per_task_runs: list[list[Run]], grid: np.ndarray) -> np.ndarray:
-    """``(runs, tasks, points)`` scores on ``grid`` of one list of runs per task (same seeds
-    in the same order), carried forward; nan before a run's first evaluation and beyond the
-    smallest budget among the runs (a curve stops where its shortest run stops)."""
+def curve_values(per_task_runs: list[list[Run]], grid: np.ndarray) -> PerTask:
+    """``(n_t, points)`` scores on ``grid`` of each task's runs, carried forward; nan before a
+    run's first evaluation and beyond the smallest budget among all the runs (a curve stops
+    where its shortest run stops)."""
     budget = min(r.progress["env_steps"].iloc[-1] for runs in per_task_runs for r in runs)
-    values = np.stack(
-        [np.stack([carried_forward(r, grid) for r in runs]) for runs in per_task_runs], axis=1
-    )
-    values[..., grid > budget] = np.nan
+    values = [np.stack([carried_forward(r, grid) for r in runs]) for runs in per_task_runs]
+    for task_values in values:
+        task_values[:, grid > budget] = np.nan
     return values
 
 
-def _curve(values: np.ndarray, grid: np.ndarray, config: ReportConfig) -> Curve | None:
-    """IQM curve [CI] of ``(runs, tasks, points)`` values at the points where all are finite."""
-    keep = np.isfinite(values).all(axis=(0, 1))
+def finite_points(values: PerTask) -> np.ndarray:
+    """``(points,)`` mask of the grid points where every run of every task has a value."""
+    return np.logical_and.reduce([np.isfinite(v).all(axis=0) for v in values])
+
+
+def _curve(values: PerTask, grid: np.ndarray, config: ReportConfig) -> Curve | None:
+    """IQM curve [CI] of per-task ``(n_t, points)`` values at the points where all are
+    finite."""
+    keep = finite_points(values)
     if not keep.any():
         return None
-    point, interval = seeded_interval(values[..., keep], iqm_curve, config)
+    point, interval = seeded_interval([[v[:, keep] for v in values]], iqm_curve, config)
     return Curve(grid[keep].tolist(), point.tolist(), interval[0].tolist(), interval[1].tolist())
 
 
-def resampled_curves(values: np.ndarray, rng: np.random.Generator, reps: int) -> np.ndarray:
-    """``(reps, points)`` IQM curves of stratified resamples of the ``(runs, tasks, points)``
-    ``values`` (runs drawn with replacement within each task); nan at the grid points where
-    any run is nan (before the first evaluation, past the shortest budget), as in the point
-    curve."""
-    runs, tasks, points = values.shape
-    index = rng.integers(0, runs, size=(reps, runs, tasks))
-    sample = values[index, np.arange(tasks)[None, None, :]]  # (reps, runs, tasks, points)
-    curves = stats.trim_mean(sample.reshape(reps, runs * tasks, points), 0.25, axis=1)
-    return np.where(np.isfinite(values).all(axis=(0, 1)), curves, np.nan)
+def resampled_curves(values: PerTask, rng: np.random.Generator, reps: int) -> np.ndarray:
+    """``(reps, points)`` IQM curves of stratified resamples of the per-task
+    ``(n_t, points)`` ``values`` (runs drawn with replacement within each task, then
+    :func:`balanced`); nan at the grid points where any run is nan (before the first
+    evaluation, past the shortest budget), as in the point curve."""
+    size = math.lcm(*(len(v) for v in values))
+    draws = [v[rng.integers(0, len(v), size=(reps, len(v)))] for v in values]
+    sample = np.concatenate([np.repeat(d, size // d.shape[1], axis=1) for d in draws], axis=1)
+    curves = stats.trim_mean(sample, 0.25, axis=1)  # sample: (reps, L * tasks, points)
+    return np.where(finite_points(values), curves, np.nan)
 
 
 def steps_to(curves: np.ndarray, grid: np.ndarray, targets: np.ndarray | float) -> np.ndarray:
@@ -442,11 +490,11 @@ def steps_to(curves: np.ndarray, grid: np.ndarray, targets: np.ndarray | float) 
 
 
 def bootstrap_steps_to(
-    values: np.ndarray, grid: np.ndarray, threshold: float, rng: np.random.Generator, reps: int
+    values: PerTask, grid: np.ndarray, threshold: float, rng: np.random.Generator, reps: int
 ) -> np.ndarray:
-    """``(reps,)`` env steps at which the IQM curve of a stratified resample of the
-    ``(runs, tasks, points)`` ``values`` first reaches ``threshold``; inf where it never
-    does (:func:`resampled_curves`)."""
+    """``(reps,)`` env steps at which the IQM curve of a stratified resample of the per-task
+    ``(n_t, points)`` ``values`` first reaches ``threshold``; inf where it never does
+    (:func:`resampled_curves`)."""
     return steps_to(resampled_curves(values, rng, reps), grid, threshold)
 
 
@@ -460,7 +508,7 @@ def _percentile_interval(ratios: np.ndarray) -> tuple[float, float]:
 
 
 def shared_quality_interval(
-    reference: np.ndarray, method: np.ndarray, grid: np.ndarray, config: ReportConfig
+    reference: PerTask, method: PerTask, grid: np.ndarray, config: ReportConfig
 ) -> tuple[float, float]:
     """95% percentile CI of :class:`SharedQuality`'s ratio: in each replicate both methods'
     runs are resampled (independently, within the task), the quality both reach is the lower
@@ -476,14 +524,14 @@ def shared_quality_interval(
 
 
 def ratio_interval(
-    reference: np.ndarray,
-    method: np.ndarray,
+    reference: PerTask,
+    method: PerTask,
     grid: np.ndarray,
     threshold: float,
     config: ReportConfig,
 ) -> tuple[float, float]:
     """95% percentile CI of (``method``'s env steps to ``threshold``) / (``reference``'s),
-    both ``(runs, tasks, points)`` on ``grid``, resampled independently. A replicate where
+    both per-task ``(n_t, points)`` on ``grid``, resampled independently. A replicate where
     only the reference reaches it has ratio inf (where only the method does, 0); replicates
     where neither does are left out (nan, nan when all are)."""
     rng = np.random.default_rng(config.seed)
@@ -498,8 +546,8 @@ def _scores_at(runs: list[Run], config: ReportConfig) -> dict[int, Estimate]:
     scores = {}
     for steps in config.at_steps:
         if all(r.progress["env_steps"].iloc[-1] >= steps for r in runs):
-            values = np.stack([carried_forward(r, np.array([float(steps)])) for r in runs])
-            scores[steps] = _estimate(values, iqm, config)
+            values = np.array([carried_forward(r, np.array([float(steps)]))[0] for r in runs])
+            scores[steps] = _estimate([[values]], iqm, config)
     return scores
 
 
@@ -555,21 +603,18 @@ def build_report(roots: Path | Sequence[Path], config: ReportConfig) -> Report:
         report.curves[task] = {}
         curve_data[task] = (grid, {})
         for method in report.runs[task]:
-            matrix, seeds = final_score_matrix(runs, method, [task])
-            report.final_scores[task][method] = _estimate(matrix, iqm, config)
-            report.final_spread[task][method] = seed_spread(matrix[:, 0])
-            returns, _ = final_score_matrix(runs, method, [task], "eval_return")
-            report.final_returns[task][method] = _estimate(returns, iqm, config)
+            per_task = runs_by_task(task_runs, method, [task])
+            scores = final_values(per_task)
+            report.final_scores[task][method] = _estimate([scores], iqm, config)
+            report.final_spread[task][method] = seed_spread(scores[0])
+            returns = final_values(per_task, "eval_return")
+            report.final_returns[task][method] = _estimate([returns], iqm, config)
             report.final_metrics[task][method] = {
-                column: float(
-                    metrics.aggregate_iqm(final_score_matrix(runs, method, [task], column)[0])
-                )
+                column: float(metrics.aggregate_iqm(final_values(per_task, column)[0]))
                 for column in get_task(task).metric_columns
             }
-            method_runs = [
-                next(r for r in task_runs if r.method == method and r.seed == s) for s in seeds
-            ]
-            values = curve_values([method_runs], grid)
+            (method_runs,) = per_task
+            values = curve_values(per_task, grid)
             curve = _curve(values, grid, config)
             if curve is not None:
                 report.curves[task][method] = curve
@@ -603,31 +648,22 @@ def _aggregate(
     horizon = min(r.progress["env_steps"].iloc[-1] for r in runs if r.task in tasks)
     grid = np.linspace(0, horizon, config.points)
     curve_data[AGGREGATE] = (grid, {})
-    matrices = {}
+    finals = {}  # method -> per-task final scores, every run of it on each aggregate task
     for method in methods:
-        matrix, seeds = final_score_matrix(runs, method, tasks)
-        if not seeds:
-            report.notes.append(f"{method}: no seed present on all aggregate tasks")
-            continue
-        matrices[method] = matrix
-        report.aggregate[method] = _estimate(matrix, iqm, config)
-        per_task = [
-            [next(r for r in runs if (r.method, r.task, r.seed) == (method, t, s)) for s in seeds]
-            for t in tasks
-        ]
+        per_task = runs_by_task(runs, method, tasks)
+        finals[method] = final_values(per_task)
+        report.aggregate[method] = _estimate([finals[method]], iqm, config)
         values = curve_values(per_task, grid)
         curve = _curve(values, grid, config)
         if curve is not None:
             report.curves.setdefault(AGGREGATE, {})[method] = curve
             curve_data[AGGREGATE][1][method] = values
-    if not matrices:
-        return
-    everything = np.concatenate([m.ravel() for m in matrices.values()])
+    everything = np.concatenate([v for per_task in finals.values() for v in per_task])
     lowest = max(SCORE_AXIS_FLOOR, min(0.0, everything.min()))
     taus = np.linspace(lowest, max(1.0, everything.max()), 51)
     report.profile_taus = taus.tolist()
-    for method, matrix in matrices.items():
-        point, interval = seeded_interval(matrix, lambda s: fraction_above(s, taus), config)
+    for method, per_task in finals.items():
+        point, interval = seeded_interval([per_task], lambda s: fraction_above(s, taus), config)
         report.profiles[method] = Curve(
             taus.tolist(), point.tolist(), interval[0].tolist(), interval[1].tolist()
         )
@@ -691,32 +727,34 @@ def _pairs(report: Report, runs: list[Run], methods: list[str], config: ReportCo
             for t in report.runs
             if set(pair) <= set(report.runs[t]) and score_kind(get_task(t)) != "raw return"
         ]
-        seeds = {m: final_score_matrix(runs, m, tasks)[1] for m in pair}
-        if not tasks or not all(seeds.values()):
+        if not tasks:
             report.notes.append(
-                f"{method}: no normalised-score task on which it and {reference} share seeds "
-                "on every task: no budget-matched comparison"
+                f"{method}: no normalised-score task that it and {reference} both have: no "
+                "budget-matched comparison"
             )
             continue
-        chosen = [r for r in runs if r.task in tasks and r.method in pair]
-        budget = float(min(r.progress["env_steps"].iloc[-1] for r in chosen))
-        by_key = {(r.method, r.task, r.seed): r for r in chosen}
-        matrices = {
-            m: np.array(
-                [
-                    [carried_forward(by_key[m, t, s], np.array([budget]))[0] for t in tasks]
-                    for s in seeds[m]
-                ]
-            )
-            for m in pair
+        per_task = {m: runs_by_task(runs, m, tasks) for m in pair}
+        budget = float(
+            min(r.progress["env_steps"].iloc[-1] for m in pair for t in per_task[m] for r in t)
+        )
+        at_budget = {
+            m: [np.array([carried_forward(r, np.array([budget]))[0] for r in t]) for t in runs_m]
+            for m, runs_m in per_task.items()
         }
         report.pairs[method] = Pair(
             tasks=tasks,
             env_steps=budget,
-            seeds=seeds,
-            scores={m: _estimate(matrices[m], iqm, config) for m in pair},
-            improvement=_estimate([matrices[reference], matrices[method]], improvement, config),
+            seeds={m: [[r.seed for r in t] for t in runs_m] for m, runs_m in per_task.items()},
+            scores={m: _estimate([at_budget[m]], iqm, config) for m in pair},
+            improvement=_estimate([at_budget[reference], at_budget[method]], improvement, config),
         )
+
+
+def seed_counts(per_task_seeds: list[list[int]]) -> str:
+    """The number of seeds per task as text: one number where every task has it, else one
+    per task (``"5, 5, 3"``)."""
+    counts = [len(seeds) for seeds in per_task_seeds]
+    return str(counts[0]) if len(set(counts)) == 1 else ", ".join(map(str, counts))
 
 
 def threshold_ratio(report: Report, threshold: float, name: str, method: str) -> str:
@@ -863,7 +901,11 @@ def _markdown(report: Report, figures: dict[str, str]) -> str:
         + (f" (tasks {', '.join(config.tasks)})" if config.tasks else "")
         + ". Statistics: IQM with 95% percentile stratified bootstrap "
         f"CIs (rliable), {config.reps} replications, `np.random.seed({config.seed})` before "
-        "each estimate. Final score of a run = score of its last evaluation.",
+        "each estimate; over tasks, every run counts and each task weighs the same (where "
+        "tasks have different numbers of runs, each task's runs are repeated to a common "
+        "count and the same bootstrap resamples each task's own runs, "
+        f"`np.random.default_rng({config.seed})`). Final score of a run = score of its last "
+        "evaluation.",
         "",
     ]
     lines += [f"- note: {note}" for note in report.notes] + [""]
@@ -981,7 +1023,8 @@ def _markdown(report: Report, figures: dict[str, str]) -> str:
         for method, pair in report.pairs.items():
             lines.append(
                 f"| {method} | {', '.join(pair.tasks)} | {pair.env_steps:,.0f} | "
-                f"{len(pair.seeds[ref])} / {len(pair.seeds[method])} | {pair.scores[ref]} | "
+                f"{seed_counts(pair.seeds[ref])} / {seed_counts(pair.seeds[method])} | "
+                f"{pair.scores[ref]} | "
                 f"{pair.scores[method]} | {pair.improvement} |"
             )
         lines += _images(figures, ["probability_of_improvement"])

@@ -78,10 +78,10 @@ def report(results):
     return build_report(results, CONFIG)
 
 
-def final(root, task, method) -> np.ndarray:
+def final(root, task, method, seeds=SEEDS) -> np.ndarray:
     """Final scores as the report should compute them, straight from the files."""
     values = []
-    for seed in SEEDS:
+    for seed in seeds:
         text = (root / task / method / f"seed{seed}" / "progress.csv").read_text().splitlines()
         columns, last = (
             text[0].split(","),
@@ -315,7 +315,7 @@ def test_budget_matched_comparison_uses_the_pairs_tasks_and_common_budget(tmp_pa
     assert report.aggregate_tasks == [REACHER]  # the only task every method has
     pair = report.pairs["bb-trpl"]
     assert pair.tasks == [BOX, REACHER] and pair.env_steps == 4000.0
-    assert pair.seeds == {"et": list(SEEDS), "bb-trpl": list(SEEDS)}
+    assert pair.seeds == {"et": [list(SEEDS)] * 2, "bb-trpl": [list(SEEDS)] * 2}
     # at 4,000 steps bb-trpl scores 0.9 * 0.4 - 0.01 seed on both tasks, et 0.9 + 0.01 seed
     trpl = np.array([[0.36 - 0.01 * s] * 2 for s in SEEDS])
     et = np.array([[0.9 + 0.01 * s] * 2 for s in SEEDS])
@@ -332,6 +332,60 @@ def test_budget_matched_comparison_uses_the_pairs_tasks_and_common_budget(tmp_pa
     text = write_report(root, tmp_path / "out", CONFIG).read_text()
     assert "## Budget-matched comparison with et" in text
     assert f"| bb-trpl | {BOX}, {REACHER} | 4,000 | 5 / 5 |" in text
+
+
+def test_a_stratified_bootstrap_over_tasks_with_different_numbers_of_runs():
+    from benchmarks.report import balanced, seeded_interval
+
+    # task A: one run scoring 0; task B: runs scoring 0 and 1. Each task weighs the same, so
+    # the mean is (0 + mean of B) / 2 = 0.25, not the pooled 1/3; a replicate redraws B's two
+    # runs: mean 0, 0.25 or 0.5 with probabilities 1/4, 1/2, 1/4.
+    sample = [np.array([0.0]), np.array([0.0, 1.0])]
+    assert balanced(sample).tolist() == [[0.0, 0.0], [0.0, 1.0]]
+    mean = lambda x: np.array([x.mean()])  # noqa: E731
+    config = dataclasses.replace(CONFIG, reps=2000)
+    point, interval = seeded_interval([sample], mean, config)
+    assert point.tolist() == [0.25] and interval[:, 0].tolist() == [0.0, 0.5]
+    again = seeded_interval([sample], mean, config)
+    assert np.array_equal(again[1], interval)  # the same data and seed: the same CI
+    # no spread within a task: every replicate is the point
+    flat = [np.array([0.2, 0.2, 0.2]), np.array([0.6] * 5)]
+    point, interval = seeded_interval([flat], iqm, config)
+    assert point[0] == pytest.approx(0.4) and interval[:, 0] == pytest.approx([0.4, 0.4])
+
+
+def test_the_aggregate_counts_every_run_where_tasks_have_different_seeds(tmp_path):
+    from scipy import stats
+
+    root = tmp_path / "results"
+    rng = np.random.default_rng(3)
+    for task, et_seeds in ((BOX, range(5)), (REACHER, range(3))):
+        for seed in et_seeds:
+            write_run(root, task, "et", seed, CURVES["et"](STEPS) + rng.uniform(-0.05, 0.05))
+        for seed in SEEDS:
+            write_run(root, task, "bb-trpl", seed, CURVES["bb-trpl"](STEPS) - 0.01 * seed)
+    config = dataclasses.replace(CONFIG, reps=300)
+    report = build_report(root, config)
+    assert report.aggregate_tasks == [BOX, REACHER]
+    box, reacher = final(root, BOX, "et"), final(root, REACHER, "et", range(3))
+    # each task weighs the same: Box's 5 runs repeated 3 times, Reacher's 3 runs 5 times
+    expected = stats.trim_mean(np.concatenate([np.repeat(box, 3), np.repeat(reacher, 5)]), 0.25)
+    estimate = report.aggregate["et"]
+    assert estimate.point == pytest.approx(expected)
+    assert estimate.low < estimate.point < estimate.high
+    assert report.curves["aggregate"]["et"].point[-1] == pytest.approx(expected)
+    assert report.ratio_intervals[0.5]["aggregate"]["bb-trpl"][0] > 1
+    pair = report.pairs["bb-trpl"]
+    assert pair.seeds == {"et": [list(range(5)), list(range(3))], "bb-trpl": [list(SEEDS)] * 2}
+    # P(et > bb-trpl): rliable's per-task probability, averaged over the tasks
+    per_task = [
+        metrics.probability_of_improvement(ours[:, None], final(root, task, "bb-trpl")[:, None])
+        for task, ours in ((BOX, box), (REACHER, reacher))
+    ]
+    assert pair.improvement.point == pytest.approx(np.mean(per_task))
+    assert pair.improvement.low < pair.improvement.point < pair.improvement.high
+    text = write_report(root, tmp_path / "out", config).read_text()
+    assert f"| bb-trpl | {BOX}, {REACHER} | 10,000 | 5, 3 / 5 |" in text
 
 
 def test_runs_with_other_overrides_are_their_own_method_labelled_by_them(results, tmp_path):
