@@ -20,7 +20,6 @@ SIGTERM as a scheduler sends it: the runs stop, rerun the same command to resume
 from __future__ import annotations
 
 import dataclasses
-import os
 import signal
 import sys
 from dataclasses import dataclass
@@ -29,6 +28,7 @@ from typing import Annotated, Literal
 
 import tyro
 
+from benchmarks.cli import closing_quietly_on_a_closed_pipe
 from benchmarks.report import ReportConfig
 
 PROG = "python -m benchmarks"
@@ -261,17 +261,5 @@ def _interrupt(signum, frame) -> None:
     raise KeyboardInterrupt(signal.Signals(signum).name)
 
 
-def _main_closing_quietly_on_a_closed_pipe() -> int:
-    """:func:`main`, ending with status 1 and no traceback when stdout's reader has gone
-    (``python -m benchmarks status ... | head``), as Unix tools do."""
-    try:
-        status = main()
-        sys.stdout.flush()  # inside the try: a closed pipe shows here, not at shutdown
-        return status
-    except BrokenPipeError:
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # nothing left to flush
-        return 1
-
-
 if __name__ == "__main__":
-    sys.exit(_main_closing_quietly_on_a_closed_pipe())
+    sys.exit(closing_quietly_on_a_closed_pipe(main))

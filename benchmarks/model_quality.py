@@ -2,8 +2,9 @@
 
     python -m benchmarks.model_quality ROOT [ROOT ...]
 
-Per task, method and seed (every run folder with a ``progress.csv`` that has the model-quality
-columns, finished or not: the table says which; the method named as the report names it,
+Per task, method and seed (every run folder the report finds, :func:`benchmarks.report.run_dirs`,
+whose ``progress.csv`` has the model-quality columns, finished or not: the table says which;
+task and seed from its ``config.json``; the method named as the report names it,
 with a run's overrides, e.g. ``et[update=entropy-backprop]``), from each run's rows after the
 seed phase (every row scores the episodes collected since the previous row, with the model
 as it was before training on them): the means of ``model_return_r2``,
@@ -21,7 +22,9 @@ from pathlib import Path
 
 import pandas as pd
 
-from benchmarks.report import method_labels
+from benchmarks.cli import closing_quietly_on_a_closed_pipe
+from benchmarks.recorder import PROGRESS
+from benchmarks.report import method_labels, run_dirs
 from benchmarks.runner import CONFIG, DONE
 
 COLUMNS = ("model_return_r2", "model_return_spearman", "model_return_mae", "model_gap")
@@ -35,26 +38,20 @@ def quality_table(roots: list[Path]) -> list[str]:
         "gap (last row) | gap (max) |",
         "|---|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    paths = [path for root in roots for path in sorted(Path(root).glob("**/seed*/progress.csv"))]
-    specs = {
-        path: json.loads(config.read_text())["spec"]
-        for path in paths
-        if (config := path.parent / CONFIG).is_file()
-    }
-    labels = dict(zip(specs, method_labels(list(specs.values())), strict=True))
-    for path in paths:
-        table = pd.read_csv(path)
+    dirs = [d for root in roots for d in run_dirs(Path(root)) if (d / PROGRESS).is_file()]
+    specs = [json.loads((d / CONFIG).read_text())["spec"] for d in dirs]
+    for run_dir, spec, method in zip(dirs, specs, method_labels(specs), strict=True):
+        table = pd.read_csv(run_dir / PROGRESS)
         if not set(COLUMNS) <= set(table.columns):  # not an et run
             continue
         rows = table.dropna(subset=["model_return_r2"])
         if rows.empty:  # still in its seed phase
             continue
         last = rows.tail(5)
-        task, seed = path.parts[-4], path.parts[-2][4:]
-        method = labels.get(path, path.parts[-3])  # the folder's name without a config.json
-        finished = "yes" if (path.parent / DONE).exists() else "no"
+        finished = "yes" if (run_dir / DONE).exists() else "no"
         lines.append(
-            f"| {task} | {method} | {seed} | {table.env_steps.iloc[-1]:,.0f} | {finished} "
+            f"| {spec['task']} | {method} | {spec['seed']} | {table.env_steps.iloc[-1]:,.0f} "
+            f"| {finished} "
             f"| {len(rows)} "
             f"| {rows.model_return_r2.mean():.2f} | {rows.model_return_spearman.mean():.2f} "
             f"| {rows.model_return_mae.mean():.1f} | {last.model_return_r2.mean():.2f} "
@@ -78,4 +75,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(closing_quietly_on_a_closed_pipe(main))

@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from benchmarks.cli import closing_quietly_on_a_closed_pipe
 from benchmarks.spec import check_count
 
 
@@ -204,4 +205,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(closing_quietly_on_a_closed_pipe(main))

@@ -64,6 +64,7 @@ from rliable import metrics, plot_utils
 from scipy import stats
 
 from benchmarks import provenance
+from benchmarks.recorder import PROGRESS
 from benchmarks.runner import CONFIG, DONE
 from benchmarks.scores import REFERENCE_RETURNS, score_kind, scores
 from benchmarks.tasks import get_task
@@ -322,7 +323,7 @@ def load_runs(
 
 
 def _load_run(run_dir: Path, task: str, method: str, seed: int, env_steps: int) -> Run:
-    progress = pd.read_csv(run_dir / "progress.csv", float_precision="round_trip")
+    progress = pd.read_csv(run_dir / PROGRESS, float_precision="round_trip")
     progress = progress.sort_values("env_steps")
     progress["score"] = scores(get_task(task), progress["eval_return"], progress["eval_success"])
     done = json.loads((run_dir / DONE).read_text())

@@ -158,15 +158,22 @@ def test_the_quality_table_of_results_roots(tmp_path, capsys):
     lines += [f"{k * 1000},-50,{0.1 * k},{0.2 * k},{10 - k},{k - 3}" for k in range(1, 7)]
     (run / "progress.csv").write_text("\n".join(lines) + "\n")
     (run / "done").write_text("{}")
-    (run / "config.json").write_text(json.dumps({"spec": {"method": "et"}}))
+    spec = {"method": "et", "task": "Reacher5d-sparse", "seed": 3}
+    (run / "config.json").write_text(json.dumps({"spec": spec}))
     ablation = tmp_path / "ablations" / "Reacher5d-sparse" / "et" / "seed0"  # unfinished
     ablation.mkdir(parents=True)
     (ablation / "progress.csv").write_text("\n".join(lines) + "\n")
-    spec = {"method": "et", "overrides": {"update": "entropy-backprop"}}
+    spec = {"method": "et", "task": "Reacher5d-sparse", "seed": 0}
+    spec["overrides"] = {"update": "entropy-backprop"}
     (ablation / "config.json").write_text(json.dumps({"spec": spec}))
     other = tmp_path / "Reacher5d-sparse" / "bb-trpl" / "seed0"
     other.mkdir(parents=True)
     (other / "progress.csv").write_text("env_steps,eval_return\n0,-100\n")  # not an et run
+    spec = {"method": "bb-trpl", "task": "Reacher5d-sparse", "seed": 0}
+    (other / "config.json").write_text(json.dumps({"spec": spec}))
+    stray = tmp_path / "notes" / "seed1"  # a folder named like a run, not one: no config.json
+    stray.mkdir(parents=True)
+    (stray / "progress.csv").write_text("\n".join(lines) + "\n")
     assert quality_main([str(tmp_path)]) == 0
     table = capsys.readouterr().out.splitlines()
     assert len(table) == 4  # header, rule, the two et runs
