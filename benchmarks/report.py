@@ -476,11 +476,19 @@ def resampled_curves(values: PerTask, rng: np.random.Generator, reps: int) -> np
     ``(n_t, points)`` ``values`` (runs drawn with replacement within each task, then
     :func:`balanced`); nan at the grid points where any run is nan (before the first
     evaluation, past the shortest budget), as in the point curve."""
-    size = math.lcm(*(len(v) for v in values))
-    draws = [v[rng.integers(0, len(v), size=(reps, len(v)))] for v in values]
-    sample = np.concatenate([np.repeat(d, size // d.shape[1], axis=1) for d in draws], axis=1)
-    curves = stats.trim_mean(sample, 0.25, axis=1)  # sample: (reps, L * tasks, points)
-    return np.where(finite_points(values), curves, np.nan)
+    size, points = math.lcm(*(len(v) for v in values)), values[0].shape[1]
+    draws = [v[rng.integers(0, len(v), size=(reps, len(v)))] for v in values]  # (reps, n_t, points)
+    # a balanced replicate holds L * tasks curves: a few replicates at a time bound the memory
+    chunk = max(1, 2**24 // (size * len(values) * points))
+    curves = [
+        stats.trim_mean(
+            np.concatenate([np.repeat(d[i : i + chunk], size // d.shape[1], 1) for d in draws], 1),
+            0.25,
+            axis=1,
+        )
+        for i in range(0, reps, chunk)
+    ]
+    return np.where(finite_points(values), np.concatenate(curves), np.nan)
 
 
 def steps_to(curves: np.ndarray, grid: np.ndarray, targets: np.ndarray | float) -> np.ndarray:

@@ -354,6 +354,21 @@ def test_a_stratified_bootstrap_over_tasks_with_different_numbers_of_runs():
     assert point[0] == pytest.approx(0.4) and interval[:, 0] == pytest.approx([0.4, 0.4])
 
 
+def test_resampled_curves_weigh_each_task_the_same_in_bounded_chunks():
+    from scipy import stats
+
+    from benchmarks.report import resampled_curves
+
+    # seeds 7, 5, 3, 4: each replicate repeats every task's runs to 420; 2,000 points make
+    # the replicates go a few at a time, which must not change them
+    values = [np.random.default_rng(n).normal(size=(n, 2000)) for n in (7, 5, 3, 4)]
+    curves = resampled_curves(values, np.random.default_rng(1), 30)
+    rng = np.random.default_rng(1)
+    draws = [v[rng.integers(0, len(v), size=(30, len(v)))] for v in values]
+    balanced = np.concatenate([np.repeat(d, 420 // d.shape[1], axis=1) for d in draws], axis=1)
+    assert np.array_equal(curves, stats.trim_mean(balanced, 0.25, axis=1))
+
+
 def test_the_aggregate_counts_every_run_where_tasks_have_different_seeds(tmp_path):
     from scipy import stats
 
