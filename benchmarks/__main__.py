@@ -28,8 +28,8 @@ from typing import Annotated, Literal
 
 import tyro
 
-from benchmarks.cli import closing_quietly_on_a_closed_pipe
 from benchmarks.report import ReportConfig
+from et_agent.cli import closing_quietly_on_a_closed_pipe
 
 PROG = "python -m benchmarks"
 DEFAULT_RESULTS = Path("runs/benchmarks")

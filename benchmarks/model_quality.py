@@ -22,10 +22,10 @@ from pathlib import Path
 
 import pandas as pd
 
-from benchmarks.cli import closing_quietly_on_a_closed_pipe
 from benchmarks.recorder import PROGRESS
 from benchmarks.report import method_labels, run_dirs
 from benchmarks.runner import CONFIG, DONE
+from et_agent.cli import closing_quietly_on_a_closed_pipe
 
 COLUMNS = ("model_return_r2", "model_return_spearman", "model_return_mae", "model_gap")
 

@@ -36,8 +36,8 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.cli import closing_quietly_on_a_closed_pipe
 from benchmarks.spec import check_count
+from et_agent.cli import closing_quietly_on_a_closed_pipe
 
 
 @dataclass(frozen=True)

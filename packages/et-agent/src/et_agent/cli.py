@@ -13,7 +13,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, NoReturn
@@ -64,12 +66,29 @@ def fail(prog: str, error: Exception) -> NoReturn:
     raise SystemExit(2)
 
 
-def train_main(argv: list[str] | None = None) -> None:
+def closing_quietly_on_a_closed_pipe(main: Callable[[], int | None]) -> int:
+    """``main()``'s exit status (None: 0), or 1 with no traceback when stdout's reader has
+    gone (``et-eval ... | head``), as Unix tools do."""
+    try:
+        status = main()
+        sys.stdout.flush()  # inside the try: a closed pipe shows here, not at shutdown
+        return status or 0
+    except BrokenPipeError:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # nothing left to flush
+        return 1
+
+
+def train_main(argv: list[str] | None = None) -> int:
     """Entry point of ``et-train``.
 
     Bad options, configs and checkpoints end with one line on stderr and exit status 2 (as
-    tyro's own parsing errors do); a diverged run with status 1.
+    tyro's own parsing errors do); a diverged run with status 1; a closed stdout with
+    status 1, quietly (``--resume`` goes on from the run's last checkpoint).
     """
+    return closing_quietly_on_a_closed_pipe(lambda: _train(argv))
+
+
+def _train(argv: list[str] | None) -> None:
     argv = sys.argv[1:] if argv is None else argv
     try:
         default = TrainArgs(config=_preset_from_argv(argv))
@@ -126,8 +145,12 @@ class EvalArgs:
                 )
 
 
-def eval_main(argv: list[str] | None = None) -> None:
-    """Entry point of ``et-eval``."""
+def eval_main(argv: list[str] | None = None) -> int:
+    """Entry point of ``et-eval`` (a closed stdout ends it with status 1, quietly)."""
+    return closing_quietly_on_a_closed_pipe(lambda: _evaluate(argv))
+
+
+def _evaluate(argv: list[str] | None) -> None:
     try:
         args = tyro.cli(EvalArgs, args=argv, prog="et-eval")
     except ValueError as error:
