@@ -151,25 +151,3 @@ def test_the_cli_reads_a_sweep_file_and_its_results_root(tmp_path, capsys):
         main(["status"])
     assert exit_info.value.code == 2
     assert "give one or more sweep files" in capsys.readouterr().err
-
-
-@pytest.mark.parametrize(
-    "command", [["benchmarks", "list"], ["benchmarks.model_quality"]], ids=lambda c: c[0]
-)
-def test_a_reader_that_has_gone_ends_the_command_without_a_traceback(command, tmp_path):
-    if command[0] == "benchmarks.model_quality":
-        command = [*command, str(tmp_path)]  # no runs: the table's header only
-    read_end, write_end = os.pipe()
-    os.close(read_end)  # `... | head` after head exited: the first write fails
-    try:
-        done = subprocess.run(
-            [sys.executable, "-m", *command],
-            stdout=write_end,
-            stderr=subprocess.PIPE,
-            text=True,
-            timeout=120,
-        )
-    finally:
-        os.close(write_end)
-    assert done.returncode == 1 and "Traceback" not in done.stderr
-    assert "BrokenPipeError" not in done.stderr

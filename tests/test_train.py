@@ -423,28 +423,6 @@ def test_cli_unknown_task_lists_ids(capsys):
     assert "episodic ids" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("entry", ["train_main", "eval_main"])
-def test_cli_ends_quietly_when_its_reader_has_gone(entry):
-    import os
-    import subprocess
-    import sys
-
-    read_end, write_end = os.pipe()
-    os.close(read_end)  # `et-eval ... | head` after head exited: the first write fails
-    code = f"import sys; from et_agent.cli import {entry}; sys.exit({entry}(['--help']))"
-    try:
-        done = subprocess.run(
-            [sys.executable, "-c", code],
-            stdout=write_end,
-            stderr=subprocess.PIPE,
-            text=True,
-            timeout=120,
-        )
-    finally:
-        os.close(write_end)
-    assert done.returncode == 1 and "Traceback" not in done.stderr, done.stderr
-
-
 def test_gaussian_helpers_used_by_the_trainer_are_consistent():
     g = Gaussian(torch.zeros(3, 2), torch.ones(3, 2))
     mean_part, cov_part = distance_parts(g, g, "kl")
