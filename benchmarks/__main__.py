@@ -202,14 +202,11 @@ def _status(command: StatusCommand) -> int:
         raise UsageError("give one or more sweep files")
     read = []
     for path in command.sweeps:
-        try:
+        try:  # a bad sweep file, or a progress.csv of another harness version
             sweep, root = from_toml(path)
-        except ValueError as error:
-            raise UsageError(str(error)) from None
-        root = command.results or root or DEFAULT_RESULTS
-        try:
+            root = command.results or root or DEFAULT_RESULTS
             read.append((path, root, [run_status(spec, root) for spec in sweep.specs()]))
-        except ValueError as error:  # a progress.csv of another harness version
+        except ValueError as error:
             raise UsageError(str(error)) from None
     # estimated over every run given (an ablation's time from its reference runs), each once
     every = {s.spec.run_dir(root): s for _, root, statuses in read for s in statuses}

@@ -2,7 +2,7 @@
 
     python -m benchmarks.model_quality ROOT [ROOT ...]
 
-Per task, method and seed (every run folder the report finds, :func:`benchmarks.report.run_dirs`,
+Per task, method and seed (every run folder the report finds, :func:`benchmarks.report.run_specs`,
 whose ``progress.csv`` has the model-quality columns, finished or not: the table says which;
 task and seed from its ``config.json``; the method named as the report names it,
 with a run's overrides, e.g. ``et[update=entropy-backprop]``), from each run's rows after the
@@ -16,15 +16,14 @@ better in the model than in the env) at the last row and its maximum. Prints a M
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 import pandas as pd
 
 from benchmarks.recorder import PROGRESS
-from benchmarks.report import method_labels, run_dirs
-from benchmarks.runner import CONFIG, DONE
+from benchmarks.report import method_labels, run_specs
+from benchmarks.runner import DONE
 from et_agent.cli import closing_quietly_on_a_closed_pipe
 
 COLUMNS = ("model_return_r2", "model_return_spearman", "model_return_mae", "model_gap")
@@ -38,9 +37,9 @@ def quality_table(roots: list[Path]) -> list[str]:
         "gap (last row) | gap (max) |",
         "|---|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    dirs = [d for root in roots for d in run_dirs(Path(root)) if (d / PROGRESS).is_file()]
-    specs = [json.loads((d / CONFIG).read_text())["spec"] for d in dirs]
-    for run_dir, spec, method in zip(dirs, specs, method_labels(specs), strict=True):
+    runs = [(d, spec) for d, spec in run_specs(roots) if (d / PROGRESS).is_file()]
+    labels = method_labels([spec for _, spec in runs])
+    for (run_dir, spec), method in zip(runs, labels, strict=True):
         table = pd.read_csv(run_dir / PROGRESS)
         if not set(COLUMNS) <= set(table.columns):  # not an et run
             continue

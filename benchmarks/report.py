@@ -274,6 +274,16 @@ def run_dirs(root: Path) -> list[Path]:
     )
 
 
+def run_specs(roots: Sequence[Path]) -> list[tuple[Path, dict[str, Any]]]:
+    """Every run folder under ``roots`` (:func:`run_dirs`) with the run spec of its
+    ``config.json``."""
+    return [
+        (run_dir, json.loads((run_dir / CONFIG).read_text())["spec"])
+        for root in roots
+        for run_dir in run_dirs(Path(root))
+    ]
+
+
 def load_runs(
     roots: Path | Sequence[Path], config: ReportConfig | None = None
 ) -> tuple[list[Run], list[str]]:
@@ -286,12 +296,7 @@ def load_runs(
     """
     roots = [Path(roots)] if isinstance(roots, str | Path) else [Path(r) for r in roots]
     config = ReportConfig() if config is None else config
-    specs = [
-        (run_dir, json.loads((run_dir / CONFIG).read_text())["spec"])
-        for root in roots
-        for run_dir in run_dirs(root)
-    ]
-    specs = [(d, spec) for d, spec in specs if not config.tasks or spec["task"] in config.tasks]
+    specs = [(d, s) for d, s in run_specs(roots) if not config.tasks or s["task"] in config.tasks]
     labels = method_labels([spec for _, spec in specs])
     runs, unfinished, found = [], [], {}
     for (run_dir, spec), label in zip(specs, labels, strict=True):
