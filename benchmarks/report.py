@@ -26,8 +26,9 @@ Statistics follow Agarwal et al. (2021) through rliable, on the scores of
   budget, plus every run's last evaluation (each curve ends at its budget); per method,
   IQM +- CI up to its smallest budget;
 - env steps to threshold: for each of ``thresholds``, the first grid point where a method's
-  IQM curve reaches it, and per baseline the ratio baseline / reference (``"not reached"`` and
-  lower bounds where a curve never gets there) with a 95% percentile CI from resampling each
+  IQM curve reaches it, and per baseline the ratio baseline / reference (``"not reached"``;
+  a lower bound where the baseline never gets there, an upper bound where the reference does
+  not) with a 95% percentile CI from resampling each
   method's runs within each task (independently per method, ``reps`` replicates);
 - env steps to the quality both reach: per task, the reference against each method at the
   lower of their final IQM scores, ratio with its 95% CI;
@@ -779,12 +780,15 @@ def threshold_ratio(report: Report, threshold: float, name: str, method: str) ->
     if reference not in steps:
         return "no reference runs"
     ours, theirs = steps[reference], steps.get(method)
-    if ours is None:
-        return f"n/a ({reference} does not reach it)"
+    if ours is None and theirs is None:
+        return "n/a (neither reaches it)"
+    if ours is None:  # the reference would need more than its horizon: an upper bound
+        horizon = report.curves[name][reference].env_steps[-1]
+        return f"< {theirs / horizon:.3g} ({reference} not within {horizon:.0f} steps)"
     if ours == 0:
         return f"n/a ({reference} starts above it)"
     if theirs is None:
-        horizon = report.curves[name][method].env_steps[-1] if method in report.curves[name] else 0
+        horizon = report.curves[name][method].env_steps[-1]
         return f"> {horizon / ours:.3g} (not reached within {horizon:.0f} steps)"
     return f"{theirs / ours:.3g}"
 
@@ -999,9 +1003,10 @@ def _markdown(report: Report, figures: dict[str, str]) -> str:
             "",
             f"First grid point where the IQM curve reaches {threshold:g}; ratio = the "
             f"method's env steps / {config.reference}'s (> x: the method never reaches it, so "
-            "x is a lower bound); 95% CI from resampling each method's runs within each task "
-            f"({config.reps} replicates; inf: in those replicates only {config.reference} "
-            "reaches it).",
+            f"x is a lower bound; < x: {config.reference} never reaches it, x is the method's "
+            f"env steps over {config.reference}'s budget, an upper bound); 95% CI from "
+            f"resampling each method's runs within each task ({config.reps} replicates; inf: "
+            f"in those replicates only {config.reference} reaches it).",
             "",
             f"| curve | method | env steps | ratio to {config.reference} | ratio 95% CI |",
             "|---|---|---|---|---|",
@@ -1074,7 +1079,8 @@ def _shared_quality_lines(report: Report) -> list[str]:
     ]
     for task, per_method in report.shared_quality.items():
         for method, shared in per_method.items():
-            ratio = "n/a" if math.isnan(shared.ratio) else f"{shared.ratio:.3g}"
+            starts_there = math.isnan(shared.ratio)
+            ratio = f"n/a ({ref} starts there)" if starts_there else f"{shared.ratio:.3g}"
             low, high = shared.interval
             interval = "" if math.isnan(low) else f"[{low:.3g}, {high:.3g}]"
             lines.append(

@@ -156,7 +156,13 @@ def test_env_steps_to_threshold_and_ratios(results, report):
     assert threshold_ratio(no_reference, 0.5, REACHER, "ppo") == "no reference runs"
     assert any("'sac' has no finished runs" in note for note in no_reference.notes)
     unreachable = build_report(results, ReportConfig(thresholds=(2.0,), reps=20))
-    assert threshold_ratio(unreachable, 2.0, REACHER, "ppo") == "n/a (et does not reach it)"
+    assert threshold_ratio(unreachable, 2.0, REACHER, "ppo") == "n/a (neither reaches it)"
+    # the reference never reaches 0.5 within its 10,000 steps, et does at 2000: ratio < 0.2
+    low_reference = build_report(results, ReportConfig(reference="ppo", reps=20))
+    assert (
+        threshold_ratio(low_reference, 0.5, REACHER, "et") == "< 0.2 (ppo not within 10000 steps)"
+    )
+    assert ratio_interval_text(low_reference, 0.5, REACHER, "et") == ""
 
 
 def test_unfinished_runs_and_raw_scores_are_left_out(report):
@@ -470,6 +476,20 @@ def test_env_steps_to_the_quality_both_reach(tmp_path):
     assert shared.interval == (4.0, 4.0)  # identical seeds: every resample is the same
     text = (write_report(root, tmp_path / "out", report.config)).read_text()
     assert f"| {REACHER} | bb-trpl | 0.8 | 2,000 | 8,000 | 4 | [4, 4] |" in text
+
+
+def test_no_quality_both_reach_above_where_the_reference_starts(tmp_path):
+    # et never succeeds (BoxPush at 10^6 here): the quality both reach is its starting 0
+    root = tmp_path / "results"
+    for seed in SEEDS:
+        write_run(root, BOX, "et", seed, np.zeros(len(STEPS)))
+        write_run(root, BOX, "bb-trpl", seed, 0.9 * np.minimum(1.0, STEPS / 8000))
+    report = build_report(root, ReportConfig(reference="et", reps=50, points=41))
+    shared = report.shared_quality[BOX]["bb-trpl"]
+    assert (shared.score, shared.reference_steps, shared.method_steps) == (0, 0, 0)
+    assert math.isnan(shared.ratio) and all(map(math.isnan, shared.interval))
+    text = (write_report(root, tmp_path / "out", report.config)).read_text()
+    assert f"| {BOX} | bb-trpl | 0 | 0 | 0 | n/a (et starts there) |  |" in text
 
 
 def test_the_quality_both_reach_is_rederived_in_every_replicate(tmp_path):
