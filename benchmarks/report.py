@@ -21,6 +21,9 @@ Statistics follow Agarwal et al. (2021) through rliable, on the scores of
   tasks, each task weighing the same (:func:`balanced`) — where tasks have different numbers
   of runs, which rliable's bootstrap cannot take, the same bootstrap is drawn here
   (:func:`seeded_interval`);
+- at each of ``at_steps``: every method's IQM score [CI] (a run's score carried forward from
+  its last evaluation at or before it), and on tasks scored by success rate its IQM return
+  too (runs that never succeed still differ in return);
 - sample-efficiency curves: each run's score carried forward from its last evaluation at or
   before each point of a grid of ``points`` env-step counts from 0 to the task's largest
   budget, plus every run's last evaluation (each curve ends at its budget); per method,
@@ -221,6 +224,9 @@ class Report:
     )
     # task -> method -> env steps -> IQM score at that budget
     scores_at: dict[str, dict[str, dict[int, Estimate]]] = field(default_factory=dict)
+    # the same of the return, for the tasks scored by success rate (where runs that all
+    # score 0 still differ in return)
+    returns_at: dict[str, dict[str, dict[int, Estimate]]] = field(default_factory=dict)
     pairs: dict[str, Pair] = field(default_factory=dict)  # method -> it against the reference
     # task -> method -> env steps of it and the reference to a quality both reach
     shared_quality: dict[str, dict[str, SharedQuality]] = field(default_factory=dict)
@@ -442,12 +448,12 @@ def final_values(per_task_runs: list[list[Run]], column: str = "score") -> PerTa
     ]
 
 
-def carried_forward(run: Run, grid: np.ndarray) -> np.ndarray:
-    """The run's score at each grid point: its last evaluation at or before it (nan before
-    the first evaluation)."""
+def carried_forward(run: Run, grid: np.ndarray, column: str = "score") -> np.ndarray:
+    """The run's ``column`` at each grid point: its last evaluation at or before it (nan
+    before the first evaluation)."""
     steps = run.progress["env_steps"].to_numpy()
     index = np.searchsorted(steps, grid, side="right") - 1
-    values = run.progress["score"].to_numpy()[np.maximum(index, 0)]
+    values = run.progress[column].to_numpy()[np.maximum(index, 0)]
     return np.where(index >= 0, values, np.nan)
 
 
@@ -556,12 +562,13 @@ def ratio_interval(
         return _percentile_interval(theirs / ours)
 
 
-def _scores_at(runs: list[Run], config: ReportConfig) -> dict[int, Estimate]:
-    """IQM score [CI] of ``runs`` at each of ``config.at_steps`` they all reach."""
+def _scores_at(runs: list[Run], config: ReportConfig, column: str = "score") -> dict[int, Estimate]:
+    """IQM ``column`` [CI] of ``runs`` at each of ``config.at_steps`` they all reach."""
     scores = {}
     for steps in config.at_steps:
         if all(r.progress["env_steps"].iloc[-1] >= steps for r in runs):
-            values = np.array([carried_forward(r, np.array([float(steps)]))[0] for r in runs])
+            grid = np.array([float(steps)])
+            values = np.array([carried_forward(r, grid, column)[0] for r in runs])
             scores[steps] = _estimate([[values]], iqm, config)
     return scores
 
@@ -635,6 +642,9 @@ def build_report(roots: Path | Sequence[Path], config: ReportConfig) -> Report:
                 report.curves[task][method] = curve
                 curve_data[task][1][method] = values
             report.scores_at.setdefault(task, {})[method] = _scores_at(method_runs, config)
+            if score_kind(get_task(task)) == "success rate":
+                returns_at = _scores_at(method_runs, config, "eval_return")
+                report.returns_at.setdefault(task, {})[method] = returns_at
             report.wall_clock.setdefault(task, {})[method] = WallClock(
                 env_steps=max(float(r.progress["env_steps"].iloc[-1]) for r in method_runs),
                 seconds=[float(r.progress["wall_s"].iloc[-1]) for r in method_runs],
@@ -974,20 +984,21 @@ def _markdown(report: Report, figures: dict[str, str]) -> str:
         lines += [f"| {m} | {e} |" for m, e in report.aggregate.items()]
         lines += _images(figures, ["final_iqm"])
     if config.at_steps:
-        lines += [
+        lines += _at_steps_lines(
+            report.scores_at,
+            config,
             "## Scores at equal budgets",
-            "",
             "IQM score [95% CI] of each method after the same number of env steps (a run's "
             "score carried forward from its last evaluation; blank: the runs are shorter).",
-            "",
-            "| task | method | " + " | ".join(f"{s:,} steps" for s in config.at_steps) + " |",
-            "|---|---|" + "---|" * len(config.at_steps),
-        ]
-        for task, per_method in report.scores_at.items():
-            for method, at in per_method.items():
-                cells = [str(at[s]) if s in at else "" for s in config.at_steps]
-                lines.append(f"| {task} | {method} | " + " | ".join(cells) + " |")
-        lines.append("")
+        )
+    if config.at_steps and report.returns_at:
+        lines += _at_steps_lines(
+            report.returns_at,
+            config,
+            "## Returns at equal budgets (tasks scored by success rate)",
+            "IQM evaluation return [95% CI] at the same budgets, where the score is the "
+            "success rate: runs that never succeed still differ in how close they get.",
+        )
     lines += [
         "## Sample efficiency",
         "",
@@ -1058,6 +1069,25 @@ def _markdown(report: Report, figures: dict[str, str]) -> str:
         lines += _images(figures, ["performance_profile"])
     lines += _wall_clock_lines(report)
     return "\n".join(lines) + "\n"
+
+
+def _at_steps_lines(
+    at_steps: dict[str, dict[str, dict[int, Estimate]]], config: ReportConfig, title: str, text: str
+) -> list[str]:
+    """A table of task x method rows, one IQM [CI] column per ``config.at_steps``."""
+    lines = [
+        title,
+        "",
+        text,
+        "",
+        "| task | method | " + " | ".join(f"{s:,} steps" for s in config.at_steps) + " |",
+        "|---|---|" + "---|" * len(config.at_steps),
+    ]
+    for task, per_method in at_steps.items():
+        for method, at in per_method.items():
+            cells = [str(at[s]) if s in at else "" for s in config.at_steps]
+            lines.append(f"| {task} | {method} | " + " | ".join(cells) + " |")
+    return [*lines, ""]
 
 
 def _shared_quality_lines(report: Report) -> list[str]:

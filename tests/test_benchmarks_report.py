@@ -220,9 +220,26 @@ def test_scores_at_equal_budgets_equal_direct_rliable_calls(results):
                 method,
                 steps,
             )
-    assert "## Scores at equal budgets" in (
-        write_report(results, results.parent / "out", report.config).read_text()
-    )
+    text = write_report(results, results.parent / "out", report.config).read_text()
+    assert "## Scores at equal budgets" in text
+
+
+def test_returns_at_equal_budgets_of_tasks_scored_by_success(results, tmp_path):
+    report = build_report(results, dataclasses.replace(CONFIG, at_steps=(2000, 20_000)))
+    assert set(report.returns_at) == {BOX}  # the other tasks' scores are their returns
+    for method in CURVES:
+        values = []
+        for seed in SEEDS:
+            path = results / BOX / method / f"seed{seed}" / "progress.csv"
+            rows = [line.split(",") for line in path.read_text().splitlines()]
+            values.append(float(dict(zip(rows[0], rows[3], strict=True))["eval_return"]))
+        estimate = report.returns_at[BOX][method][2000]
+        expected = direct(np.array(values)[:, None], iqm)
+        assert (estimate.point, estimate.low, estimate.high) == pytest.approx(expected)
+        assert 20_000 not in report.returns_at[BOX][method]
+    text = write_report(results, tmp_path / "out", report.config).read_text()
+    assert "## Returns at equal budgets (tasks scored by success rate)" in text
+    assert f"| {BOX} | et | {report.returns_at[BOX]['et'][2000]} |  |" in text
 
 
 def test_far_negative_scores_stay_in_the_tables_and_off_the_profile_axis(tmp_path):
