@@ -31,8 +31,8 @@ Statistics follow Agarwal et al. (2021) through rliable, on the scores of
 - env steps to threshold: for each of ``thresholds``, the first grid point where a method's
   IQM curve reaches it, and per baseline the ratio baseline / reference (``"not reached"``;
   a lower bound where the baseline never gets there, an upper bound where the reference does
-  not) with a 95% percentile CI from resampling each
-  method's runs within each task (independently per method, ``reps`` replicates);
+  not) with a 95% percentile CI from resampling each method's runs within each task
+  (independently per method, ``reps`` replicates);
 - env steps to the quality both reach: per task, the reference against each method at the
   lower of their final IQM scores, ratio with its 95% CI;
 - budget-matched comparison of the reference with each other method: over every task both
