@@ -214,6 +214,8 @@ class Report:
     aggregate_tasks: list[str] = field(default_factory=list)
     aggregate: dict[str, Estimate] = field(default_factory=dict)
     curves: dict[str, dict[str, Curve]] = field(default_factory=dict)  # task or AGGREGATE
+    # task -> method -> IQM return curve, for the tasks scored by success rate
+    return_curves: dict[str, dict[str, Curve]] = field(default_factory=dict)
     # threshold -> task or AGGREGATE -> method -> env steps (None: not reached)
     steps_to_threshold: dict[float, dict[str, dict[str, float | None]]] = field(
         default_factory=dict
@@ -457,12 +459,14 @@ def carried_forward(run: Run, grid: np.ndarray, column: str = "score") -> np.nda
     return np.where(index >= 0, values, np.nan)
 
 
-def curve_values(per_task_runs: list[list[Run]], grid: np.ndarray) -> PerTask:
-    """``(n_t, points)`` scores on ``grid`` of each task's runs, carried forward; nan before a
-    run's first evaluation and beyond the smallest budget among all the runs (a curve stops
-    where its shortest run stops)."""
+def curve_values(
+    per_task_runs: list[list[Run]], grid: np.ndarray, column: str = "score"
+) -> PerTask:
+    """``(n_t, points)`` values of ``column`` on ``grid`` of each task's runs, carried
+    forward; nan before a run's first evaluation and beyond the smallest budget among all the
+    runs (a curve stops where its shortest run stops)."""
     budget = min(r.progress["env_steps"].iloc[-1] for runs in per_task_runs for r in runs)
-    values = [np.stack([carried_forward(r, grid) for r in runs]) for runs in per_task_runs]
+    values = [np.stack([carried_forward(r, grid, column) for r in runs]) for runs in per_task_runs]
     for task_values in values:
         task_values[:, grid > budget] = np.nan
     return values
@@ -645,6 +649,9 @@ def build_report(roots: Path | Sequence[Path], config: ReportConfig) -> Report:
             if score_kind(get_task(task)) == "success rate":
                 returns_at = _scores_at(method_runs, config, "eval_return")
                 report.returns_at.setdefault(task, {})[method] = returns_at
+                return_curve = _curve(curve_values(per_task, grid, "eval_return"), grid, config)
+                if return_curve is not None:
+                    report.return_curves.setdefault(task, {})[method] = return_curve
             report.wall_clock.setdefault(task, {})[method] = WallClock(
                 env_steps=max(float(r.progress["env_steps"].iloc[-1]) for r in method_runs),
                 seconds=[float(r.progress["wall_s"].iloc[-1]) for r in method_runs],
@@ -841,15 +848,11 @@ def _figures(report: Report, out: Path, palette: dict) -> dict[str, str]:
     for name, curves in report.curves.items():
         if not curves:
             continue
-        fig, ax = plt.subplots(figsize=(7, 4.5))
-        for method, curve in curves.items():
-            ax.plot(curve.env_steps, curve.point, color=palette[method], label=method, lw=2)
-            ax.fill_between(
-                curve.env_steps, curve.low, curve.high, color=palette[method], alpha=0.2
-            )
+        kind = "normalised score" if name == AGGREGATE else score_kind(get_task(name))
+        title = "all tasks" if name == AGGREGATE else name
+        fig, ax = _curves_figure(curves, palette, f"IQM {kind}", title)
         for threshold in report.config.thresholds:
             ax.axhline(threshold, color="grey", ls=":", lw=1)
-        kind = "normalised score" if name == AGGREGATE else score_kind(get_task(name))
         lowest = min(min(curve.low) for curve in curves.values())
         if kind != "raw return" and lowest < SCORE_AXIS_FLOOR:
             ax.set_ylim(
@@ -858,14 +861,10 @@ def _figures(report: Report, out: Path, palette: dict) -> dict[str, str]:
             ax.text(
                 0.01, 0.01, f"cut at {SCORE_AXIS_FLOOR:g}", transform=ax.transAxes, color="grey"
             )
-        ax.set(
-            xlabel="env steps",
-            ylabel=f"IQM {kind}",
-            title=f"{'all tasks' if name == AGGREGATE else name} (IQM, 95% CI)",
-        )
-        ax.legend()
-        ax.grid(alpha=0.25)
         figures[f"curves_{name}"] = _save(fig, out / f"curves_{name}.png")
+    for task, curves in report.return_curves.items():
+        fig, _ = _curves_figure(curves, palette, "IQM evaluation return", f"{task}, return")
+        figures[f"return_curves_{task}"] = _save(fig, out / f"return_curves_{task}.png")
     if report.aggregate:
         methods = list(report.aggregate)
         fig, _ = plot_utils.plot_interval_estimates(
@@ -912,6 +911,18 @@ def _figures(report: Report, out: Path, palette: dict) -> dict[str, str]:
             ax.figure, out / "probability_of_improvement.png"
         )
     return figures
+
+
+def _curves_figure(curves: dict[str, Curve], palette: dict, ylabel: str, title: str):
+    """A figure of each method's IQM curve against env steps with its 95% CI band."""
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for method, curve in curves.items():
+        ax.plot(curve.env_steps, curve.point, color=palette[method], label=method, lw=2)
+        ax.fill_between(curve.env_steps, curve.low, curve.high, color=palette[method], alpha=0.2)
+    ax.set(xlabel="env steps", ylabel=ylabel, title=f"{title} (IQM, 95% CI)")
+    ax.legend()
+    ax.grid(alpha=0.25)
+    return fig, ax
 
 
 def _save(fig, path: Path) -> str:
@@ -1004,10 +1015,16 @@ def _markdown(report: Report, figures: dict[str, str]) -> str:
         "",
         f"IQM score against env steps, on a grid of {config.points} points per task; a "
         "run's score is carried forward from its last evaluation. Normalised scores below "
-        f"{SCORE_AXIS_FLOOR:g} are cut at the axis (the tables above have the values).",
+        f"{SCORE_AXIS_FLOOR:g} are cut at the axis (the tables above have the values)."
+        + (
+            " On tasks scored by success rate, the IQM evaluation return too."
+            if report.return_curves
+            else ""
+        ),
         "",
     ]
     lines += _images(figures, [f"curves_{name}" for name in report.curves])
+    lines += _images(figures, [f"return_curves_{task}" for task in report.return_curves])
     for threshold, per_curve in report.steps_to_threshold.items():
         lines += [
             f"## Env steps to a score of {threshold:g}",

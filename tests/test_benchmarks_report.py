@@ -237,9 +237,14 @@ def test_returns_at_equal_budgets_of_tasks_scored_by_success(results, tmp_path):
         expected = direct(np.array(values)[:, None], iqm)
         assert (estimate.point, estimate.low, estimate.high) == pytest.approx(expected)
         assert 20_000 not in report.returns_at[BOX][method]
+    assert set(report.return_curves) == {BOX}
+    for method, curve in report.return_curves[BOX].items():
+        assert curve.point[-1] == pytest.approx(report.final_returns[BOX][method].point)
     text = write_report(results, tmp_path / "out", report.config).read_text()
     assert "## Returns at equal budgets (tasks scored by success rate)" in text
     assert f"| {BOX} | et | {report.returns_at[BOX]['et'][2000]} |  |" in text
+    assert f"![return_curves_{BOX}](return_curves_{BOX}.png)" in text
+    assert (tmp_path / "out" / f"return_curves_{BOX}.png").stat().st_size > 0
 
 
 def test_far_negative_scores_stay_in_the_tables_and_off_the_profile_axis(tmp_path):
