@@ -761,8 +761,8 @@ def _pairs(report: Report, runs: list[Run], methods: list[str], config: ReportCo
         ]
         if not tasks:
             report.notes.append(
-                f"{method}: no normalised-score task that it and {reference} both have: no "
-                "budget-matched comparison"
+                f"{method}: no task scored by normalised return or success rate that it and "
+                f"{reference} both have: no budget-matched comparison"
             )
             continue
         per_task = {m: runs_by_task(runs, m, tasks) for m in pair}
@@ -985,9 +985,9 @@ def _markdown(report: Report, figures: dict[str, str]) -> str:
         lines += [
             "## Aggregate over tasks",
             "",
-            f"Tasks: {', '.join(report.aggregate_tasks)} (normalised scores; the tasks every "
-            "method has). Final scores: each method at its own budget — the budget-matched "
-            f"comparison with {config.reference} is further down.",
+            f"Tasks: {', '.join(report.aggregate_tasks)} (normalised returns or success "
+            "rates; the tasks every method has). Final scores: each method at its own "
+            f"budget — the budget-matched comparison with {config.reference} is further down.",
             "",
             "| method | IQM score [95% CI] |",
             "|---|---|",
@@ -1058,7 +1058,8 @@ def _markdown(report: Report, figures: dict[str, str]) -> str:
         lines += [
             f"## Budget-matched comparison with {ref}",
             "",
-            f"{ref} against each method over every normalised-score task both have, each "
+            f"{ref} against each method over every task both have that is scored by normalised "
+            "return or success rate, each "
             "run scored at the pair's common budget (the smallest final env-step count among "
             "the two methods' runs on those tasks; carried forward from its last evaluation); "
             f"IQM [95% CI] and P({ref} > method), independent stratified bootstrap CI.",
