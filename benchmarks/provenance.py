@@ -11,11 +11,18 @@ from importlib import metadata
 from pathlib import Path
 
 PACKAGES = ("numpy", "mujoco", "gymnasium", "torch", "stable-baselines3", "et-envs", "et-agent")
+REPO_ROOT = Path(__file__).resolve().parents[1]
+# Results are what the code produces, not what it is: unfinished run folders (committed only
+# when done) and regenerated reports must not mark the code that made them as changed.
+RESULTS_PATHSPEC = ":(exclude)benchmarks/results"
 
 
-def git_commit() -> str:
-    """The repository's HEAD commit (with ``+dirty`` if the tree has changes), or ``unknown``."""
-    root = Path(__file__).resolve().parents[1]
+def git_commit(root: Path = REPO_ROOT) -> str:
+    """The HEAD commit of the repository at ``root``, or ``unknown``.
+
+    ``+dirty`` is appended when anything outside ``benchmarks/results/`` differs from HEAD
+    (modified, staged or untracked files).
+    """
     env = {**os.environ, "GIT_OPTIONAL_LOCKS": "0"}  # never take the index lock
     try:
         head = subprocess.run(
@@ -26,7 +33,7 @@ def git_commit() -> str:
             check=True,
         ).stdout.strip()
         dirty = subprocess.run(
-            ["git", "status", "--porcelain"],
+            ["git", "status", "--porcelain", "--", ".", RESULTS_PATHSPEC],
             cwd=root,
             env=env,
             capture_output=True,
