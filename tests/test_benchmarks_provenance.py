@@ -49,5 +49,7 @@ def test_code_changes_make_it_dirty(repo, change):
     assert provenance.git_commit(repo) == _git(repo, "rev-parse", "--short", "HEAD") + "+dirty"
 
 
-def test_outside_a_repository_it_says_unknown(tmp_path):
+def test_outside_a_repository_it_says_unknown(tmp_path, monkeypatch):
+    # git must not find a repository above tmp_path (a TMPDIR inside a checkout would)
+    monkeypatch.setenv("GIT_CEILING_DIRECTORIES", str(tmp_path.parent))
     assert provenance.git_commit(tmp_path) == "unknown"
