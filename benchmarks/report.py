@@ -1059,9 +1059,9 @@ def _markdown(report: Report, figures: dict[str, str]) -> str:
             f"## Budget-matched comparison with {ref}",
             "",
             f"{ref} against each method over every task both have that is scored by normalised "
-            "return or success rate, each "
-            "run scored at the pair's common budget (the smallest final env-step count among "
-            "the two methods' runs on those tasks; carried forward from its last evaluation); "
+            "return or success rate, each run scored at the pair's common budget (the smallest "
+            "final env-step count among the two methods' runs on those tasks; carried forward "
+            "from its last evaluation); "
             f"IQM [95% CI] and P({ref} > method), independent stratified bootstrap CI.",
             "",
             f"| method | tasks | env steps | seeds ({ref} / method) | IQM {ref} | IQM method "
