@@ -26,6 +26,7 @@ import csv
 import io
 import json
 import shutil
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -117,7 +118,16 @@ class Checkpoints:
         return self.path if (self.path / _META).exists() else None
 
     def meta(self) -> dict:
-        path = self.path / _META
+        return self._read_meta(self.path / _META)
+
+    def saved_env_steps(self) -> int | None:
+        """Env steps of the checkpoint :meth:`latest` would restore (None: none); only reads,
+        so it is safe beside the process that writes the run."""
+        swapping = not self.path.exists() and self._old.exists()
+        meta = (self._old if swapping else self.path) / _META
+        return int(self._read_meta(meta)["env_steps"]) if meta.exists() else None
+
+    def _read_meta(self, path: Path) -> dict:
         try:
             return json.loads(path.read_text())
         except (OSError, ValueError) as error:
@@ -164,11 +174,27 @@ class Recorder:
 
     def restore(self) -> Path | None:
         """The latest checkpoint directory (None: start from scratch); sets the env-step
-        count and drops progress rows written after that checkpoint."""
+        count and drops progress rows written after that checkpoint, saying so on stderr
+        (the run's log): rows of a run whose checkpoint is gone are all dropped but the first."""
         path = self.checkpoints.latest()
         if path is not None:
             meta = self.checkpoints.meta()
             self.env_steps, self._wall_offset = int(meta["env_steps"]), float(meta["wall_s"])
+        dropped = [row for row in self.progress.rows if row["env_steps"] > self.env_steps]
+        if dropped:
+            reached = int(dropped[-1]["env_steps"])
+            where = (
+                "there is no checkpoint (checkpoints stay on the machine that wrote them): "
+                "the run starts again from 0 env steps"
+                if path is None
+                else f"its checkpoint is at {self.env_steps:,} env steps: the run resumes there"
+            )
+            print(
+                f"{self.progress.path.parent}: progress.csv reaches {reached:,} env steps but "
+                f"{where} and drops the {len(dropped)} evaluation row(s) after it",
+                file=sys.stderr,
+                flush=True,
+            )
         self.progress.truncate(self.env_steps)
         return path
 

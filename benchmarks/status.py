@@ -9,12 +9,14 @@ the sweeps it watches. A run is
   last holder, so a pid the system has since reused reads as running);
 - ``failed``: it has an ``error.txt`` (its last attempt raised) and is not running;
 - ``stopped``: it has evaluations but is neither of the above (interrupted, or its process
-  died): rerunning the sweep resumes it from its checkpoint;
+  died): rerunning the sweep resumes it from its checkpoint, or from 0 env steps where the
+  checkpoint is missing (checkpoints are not committed: a clone or another machine has
+  none), which the table says;
 - ``pending``: nothing of it exists yet.
 
 Time left of a run (seconds of one worker) is read off the finished runs among those given:
 its siblings' (same task, method, overrides and budget) mean wall clock from the env-step
-count the run has reached to their budget (a run's wall clock per env step is not constant:
+count the run resumes from to their budget (a run's wall clock per env step is not constant:
 an ``et`` run's seed phase is cheap, so a linear guess from a young run is short). Without a
 finished sibling, runs of the same task, method and budget with other overrides (an
 ablation's reference runs) give that curve, scaled by the run's own wall clock over theirs
@@ -34,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.recorder import PROGRESS, ProgressLog, progress_columns
+from benchmarks.recorder import PROGRESS, Checkpoints, ProgressLog, progress_columns
 from benchmarks.runner import DONE, ERROR, LOCK
 from benchmarks.scores import scores
 from benchmarks.spec import RunSpec
@@ -56,6 +58,8 @@ class RunStatus:
         pid: the live process running it, else None.
         error: the last line of ``error.txt`` for a failed run, else "".
         curve: ``(env_steps, wall_s)`` of every evaluation, shape ``(n, 2)``.
+        resumes_from: env steps its next attempt starts from: a stopped or failed run's
+            checkpoint's (0 without one), else ``env_steps``.
     """
 
     spec: RunSpec
@@ -66,6 +70,7 @@ class RunStatus:
     pid: int | None
     error: str
     curve: np.ndarray
+    resumes_from: int
 
 
 def run_status(spec: RunSpec, root: Path) -> RunStatus:
@@ -91,6 +96,10 @@ def run_status(spec: RunSpec, root: Path) -> RunStatus:
         error = lines[-1] if lines else ""
     else:
         state = "stopped" if rows else "pending"
+    env_steps = int(curve[-1, 0]) if rows else 0
+    resumes_from = env_steps
+    if state in ("stopped", "failed"):
+        resumes_from = Checkpoints(directory).saved_env_steps() or 0
     score = None
     if rows:
         last = rows[-1]
@@ -100,12 +109,13 @@ def run_status(spec: RunSpec, root: Path) -> RunStatus:
     return RunStatus(
         spec=spec,
         state=state,
-        env_steps=int(curve[-1, 0]) if rows else 0,
+        env_steps=env_steps,
         wall_s=float(curve[-1, 1]) if rows else 0.0,
         score=score,
         pid=pid if state == "running" else None,
         error=error,
         curve=curve,
+        resumes_from=resumes_from,
     )
 
 
@@ -138,18 +148,20 @@ def _seconds_left(
 ) -> float | None:
     if status.state == "done":
         return 0.0
-    budget, reached = status.spec.env_steps, status.env_steps
+    budget, start, reached = status.spec.env_steps, status.resumes_from, status.env_steps
     siblings = finished.get(_sibling_key(status.spec))
     kin = finished.get(_kin_key(status.spec))
     for curves, scaled in ((siblings, False), (kin, True)):
         if not curves:
             continue
-        at_budget = np.mean([np.interp(budget, c[:, 0], c[:, 1]) for c in curves])
-        at_reached = np.mean([np.interp(reached, c[:, 0], c[:, 1]) for c in curves])
+        at_budget, at_start, at_reached = (
+            np.mean([np.interp(steps, c[:, 0], c[:, 1]) for c in curves])
+            for steps in (budget, start, reached)
+        )
         scale = status.wall_s / at_reached if scaled and reached and at_reached > 0 else 1.0
-        return max(float(scale * (at_budget - at_reached)), 0.0)
+        return max(float(scale * (at_budget - at_start)), 0.0)
     if reached > 0:
-        return status.wall_s / reached * (budget - reached)
+        return status.wall_s / reached * (budget - start)
     started = rates.get(_sibling_key(status.spec))
     return float(np.mean(started)) * budget if started else None
 
@@ -177,6 +189,12 @@ def format_status(title: str, statuses: Sequence[RunStatus], left: Sequence[floa
         state = status.state
         if status.pid is not None:
             state += f" (pid {status.pid})"
+        if status.resumes_from < status.env_steps:
+            state += (
+                f" (checkpoint at {status.resumes_from:,})"
+                if status.resumes_from
+                else " (no checkpoint: restarts at 0)"
+            )
         if status.error:
             state += f": {status.error}"
         rows.append(

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 from pathlib import Path
 
 import gymnasium
@@ -181,7 +182,7 @@ def fake_summary(value: float) -> dict[str, float]:
     }
 
 
-def test_recorder_schedule_checkpoints_and_resume(tmp_path):
+def test_recorder_schedule_checkpoints_and_resume(tmp_path, capsys):
     run = spec(env_steps=1000, eval_every=400)
     recorder = Recorder(attempt(run, tmp_path))
     assert recorder.restore() is None
@@ -203,8 +204,26 @@ def test_recorder_schedule_checkpoints_and_resume(tmp_path):
     assert resumed.restore() == tmp_path / "checkpoint"
     assert resumed.env_steps == 900
     assert [r["env_steps"] for r in resumed.progress.rows] == [0, 600, 900]
+    assert capsys.readouterr().err == (
+        f"{tmp_path}: progress.csv reaches 1,100 env steps but its checkpoint is at 900 env "
+        "steps: the run resumes there and drops the 1 evaluation row(s) after it\n"
+    )
     with pytest.raises(ValueError, match="went back"):
         resumed.reached(800, lambda: fake_summary(0.0), save)
+
+
+def test_a_run_whose_checkpoint_is_gone_starts_again_and_says_so(tmp_path, capsys):
+    recorder = Recorder(attempt(spec(), tmp_path))
+    recorder.begin(lambda: fake_summary(0.0))
+    for steps in (400, 800):
+        recorder.reached(steps, lambda: fake_summary(1.0), lambda d: None)
+    shutil.rmtree(tmp_path / "checkpoint")  # e.g. a clone: checkpoints are not committed
+    resumed = Recorder(attempt(spec(), tmp_path))
+    assert resumed.restore() is None and resumed.env_steps == 0
+    assert [r["env_steps"] for r in resumed.progress.rows] == [0]
+    err = capsys.readouterr().err
+    assert "reaches 800 env steps but there is no checkpoint" in err
+    assert "starts again from 0 env steps and drops the 2 evaluation row(s)" in err
 
 
 def test_an_interrupted_checkpoint_swap_is_recovered(tmp_path):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import os
 import subprocess
 import sys
@@ -24,9 +25,15 @@ def spec(seed: int, method: str = "bb-trpl", overrides=()) -> RunSpec:
     return RunSpec(method, TASK, seed, env_steps=100, eval_every=50, overrides=overrides)
 
 
-def write_progress(run_dir, curve, eval_return=-50.0) -> None:
-    """A progress.csv with evaluations at ``curve``'s ``(env_steps, wall_s)``."""
+def write_progress(run_dir, curve, eval_return=-50.0, checkpoint=True) -> None:
+    """A progress.csv with evaluations at ``curve``'s ``(env_steps, wall_s)`` and, with
+    ``checkpoint``, the recorder's checkpoint of its last evaluation."""
     run_dir.mkdir(parents=True, exist_ok=True)
+    if checkpoint:
+        (run_dir / "checkpoint").mkdir()
+        env_steps, wall_s = curve[-1]
+        meta = {"env_steps": env_steps, "wall_s": wall_s}
+        (run_dir / "checkpoint" / "recorder.json").write_text(json.dumps(meta))
     columns = progress_columns(get_task(TASK))
     with (run_dir / "progress.csv").open("w", newline="") as file:
         writer = csv.DictWriter(file, fieldnames=columns)
@@ -99,6 +106,25 @@ def test_without_a_finished_sibling_time_left_is_extrapolated_from_the_rates(tmp
         pytest.approx(15.0),
         pytest.approx(30.0),  # pending: the started runs' mean rate over the whole budget
     ]
+
+
+def test_a_run_without_its_checkpoint_restarts_from_zero_and_says_so(tmp_path):
+    # checkpoints are not committed: a clone has the rows of a stopped run but not its state
+    write_progress(spec(0).run_dir(tmp_path), [(0, 0.0), (50, 10.0), (100, 40.0)])
+    (spec(0).run_dir(tmp_path) / "done").write_text("{}\n")
+    write_progress(spec(1).run_dir(tmp_path), [(0, 0.0), (50, 12.0)], checkpoint=False)
+    write_progress(spec(2).run_dir(tmp_path), [(0, 0.0), (25, 4.0), (50, 12.0)])
+    (spec(2).run_dir(tmp_path) / "checkpoint" / "recorder.json").write_text(
+        json.dumps({"env_steps": 25, "wall_s": 4.0})  # it raised after its last row
+    )
+    (spec(2).run_dir(tmp_path) / "error.txt").write_text("RuntimeError: diverged\n")
+    statuses = [run_status(spec(seed), tmp_path) for seed in range(3)]
+    assert [s.resumes_from for s in statuses] == [100, 0, 25]
+    # the finished sibling's 40 s from 0 env steps, and its 35 s from 25
+    assert seconds_left(statuses) == [0.0, pytest.approx(40.0), pytest.approx(35.0)]
+    lines = format_status("sweep.toml", statuses, seconds_left(statuses)).splitlines()
+    assert "stopped (no checkpoint: restarts at 0)" in lines[3]
+    assert "failed (checkpoint at 25): RuntimeError: diverged" in lines[4]
 
 
 def test_the_table_names_every_run_with_its_state_and_estimate(tmp_path):
