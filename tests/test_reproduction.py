@@ -16,6 +16,15 @@ instead of de-normalising and re-normalising it. On the paper's update (reparame
 trust region) every evaluation and every model statistic is unchanged bitwise; the logged
 ``policy_loss`` / ``predicted_return`` (forward values) differ by float32 rounding (< 1e-6
 relative), which is what the et-train comparison allows for those two columns only.
+
+Bitwise holds on the CPU the rows were recorded on (the Intel Xeon of this project's
+machines): MuJoCo, NumPy's BLAS and torch pick their SIMD kernels by CPU, so another CPU
+computes the same runs with other last bits (an AMD EPYC, 2026-12-18: relative differences
+up to 9e-8 in the Reacher5d evaluations, 4.5e-5 in et-train's training statistics, 2.5e-3 on
+BoxPush, where contacts amplify them). The initial evaluation (the row at 0 env steps: env
+and initial policy, no learning) tells the two apart: where it equals the recorded row
+bitwise every row must; where it does not, every row must agree within the case's
+:data:`OTHER_CPU_RTOL`, so a behaviour change still fails on any machine.
 """
 
 from __future__ import annotations
@@ -33,6 +42,16 @@ from et_agent.train import train
 from et_agent.world_model import WorldModelConfig
 
 NAN = math.nan
+
+#: Relative tolerance per case on a CPU whose initial evaluation differs from the recorded
+#: one: ten times the largest difference measured on an AMD EPYC (module doc), rounded up.
+OTHER_CPU_RTOL = {
+    "et-reacher": 1e-7,  # measured 5.1e-9
+    "et-boxpush": 1e-3,  # 7.0e-5
+    "bb-trpl-reacher": 1e-6,  # 9.2e-8
+    "bb-trpl-boxpush": 2.5e-2,  # 2.5e-3
+    "et-train": 5e-4,  # 4.5e-5 (cov_before / cov_after; the evaluations 7.5e-8)
+}
 
 #: The world model of the first study's ``et`` runs: Table 1 with the time patch k = 5.
 FIRST_STUDY_MODEL = {"time_patch": 5}
@@ -381,9 +400,44 @@ def as_table(rows: list[dict], columns: tuple[str, ...]) -> tuple:
     return present, tuple(tuple(row.get(c) for c in columns) for row in rows)
 
 
-def same(a, b) -> bool:
-    """Bitwise float equality, NaN equal to NaN."""
-    return a == b or (a is not None and b is not None and math.isnan(a) and math.isnan(b))
+def same(a, b, rtol: float = 0.0, atol: float = 0.0) -> bool:
+    """Float equality within ``atol + rtol * |b|`` (0, 0: bitwise), NaN equal to NaN."""
+    if a is None or b is None:
+        return a is b
+    return a == b or (math.isnan(a) and math.isnan(b)) or abs(a - b) <= atol + rtol * abs(b)
+
+
+def assert_rows_match(
+    got: tuple,
+    expected: tuple,
+    case: str,
+    columns: tuple[str, ...],
+    rounding: tuple[str, ...] = (),
+) -> None:
+    """Every row of ``got`` equals ``expected``'s: bitwise where the first rows (the initial
+    evaluation) are bitwise equal, else within the case's :data:`OTHER_CPU_RTOL` (module
+    doc); the ``rounding`` columns within float32 rounding (1e-6 relative) on every CPU."""
+    assert len(got) == len(expected)
+    recording_cpu = all(same(a, b) for a, b in zip(got[0], expected[0], strict=True))
+    rtol = 0.0 if recording_cpu else OTHER_CPU_RTOL[case]
+    for row, reference in zip(got, expected, strict=True):
+        for column, a, b in zip(columns, row, reference, strict=True):
+            tolerance = (max(rtol, 1e-6), 1e-9) if column in rounding else (rtol, 0.0)
+            assert same(a, b, *tolerance), (column, a, b, f"rtol {rtol}", row, reference)
+
+
+def test_rows_match_bitwise_on_the_recording_cpu_and_within_tolerance_elsewhere():
+    columns, expected = ("env_steps", "eval_return"), ((0.0, -100.0), (10.0, -90.0))
+    assert_rows_match(expected, expected, "bb-trpl-boxpush", columns)
+    last_bit = math.nextafter(-90.0, 0.0)
+    with pytest.raises(AssertionError):  # the recording CPU: one last bit off fails
+        assert_rows_match(((0.0, -100.0), (10.0, last_bit)), expected, "bb-trpl-boxpush", columns)
+    other_cpu = ((0.0, -100.001), (10.0, -90.1))  # 1e-5 and 1.1e-3 relative
+    assert_rows_match(other_cpu, expected, "bb-trpl-boxpush", columns)
+    with pytest.raises(AssertionError):  # bb-trpl-reacher's tolerance is 1e-6
+        assert_rows_match(other_cpu, expected, "bb-trpl-reacher", columns)
+    with pytest.raises(AssertionError):  # a behaviour change: 10% off
+        assert_rows_match(((0.0, -100.001), (10.0, -99.0)), expected, "bb-trpl-boxpush", columns)
 
 
 @pytest.mark.parametrize("case", sorted(SPECS))
@@ -393,9 +447,7 @@ def test_harness_rows_equal_those_before_the_split(case, tmp_path, one_thread):
     run.method.run(run)
     present, got = as_table(read_rows(run.directory / "progress.csv"), columns)
     assert present
-    assert len(got) == len(expected)
-    for row, reference in zip(got, expected, strict=True):
-        assert all(same(a, b) for a, b in zip(row, reference, strict=True)), (row, reference)
+    assert_rows_match(got, expected, case, columns)
 
 
 def test_et_train_rows_equal_those_before_the_split(tmp_path, one_thread):
@@ -418,13 +470,8 @@ def test_et_train_rows_equal_those_before_the_split(tmp_path, one_thread):
     columns, expected = ET_TRAIN_REACHER_DENSE
     present, got = as_table(read_rows(tmp_path / "progress.csv"), columns)
     assert present
-    rounding_only = {columns.index("policy_loss"), columns.index("predicted_return")}
-    for row, reference in zip(got, expected, strict=True):
-        for i, (a, b) in enumerate(zip(row, reference, strict=True)):
-            if i in rounding_only and a is not None:
-                assert a == pytest.approx(b, rel=1e-6, abs=1e-9), columns[i]
-            else:
-                assert same(a, b), (columns[i], a, b)
+    rounding_only = ("policy_loss", "predicted_return")
+    assert_rows_match(got, expected, "et-train", columns, rounding=rounding_only)
 
 
 @pytest.mark.parametrize("case", ["et-reacher", "bb-trpl-boxpush"])
@@ -446,6 +493,4 @@ def test_a_run_stopped_by_the_time_limit_resumes_to_the_same_rows(case, tmp_path
     rows = read_rows(spec.run_dir(tmp_path) / "progress.csv")
     got = {row["env_steps"]: tuple(row[c] for c in columns) for row in rows}
     assert len(rows) == len(got) == (3 if case == "bb-trpl-boxpush" else len(expected))
-    for reference in expected:
-        row = got[reference[0]]
-        assert all(same(a, b) for a, b in zip(row, reference, strict=True)), (row, reference)
+    assert_rows_match(tuple(got[row[0]] for row in expected), expected, case, columns)
