@@ -79,12 +79,14 @@ class ProgressLog:
                     )
                 self.rows = [{k: float(v) for k, v in row.items()} for row in reader]
 
-    def truncate(self, max_env_steps: int) -> None:
-        """Drop the rows after ``max_env_steps``."""
+    def truncate(self, max_env_steps: int) -> list[dict[str, float]]:
+        """Drop the rows after ``max_env_steps``; returns the dropped rows."""
         kept = [row for row in self.rows if row["env_steps"] <= max_env_steps]
-        if len(kept) != len(self.rows):
+        dropped = [row for row in self.rows if row["env_steps"] > max_env_steps]
+        if dropped:
             self.rows = kept
             self._write()
+        return dropped
 
     def append(self, row: dict[str, float]) -> None:
         if set(row) != set(self.columns):
@@ -113,9 +115,13 @@ class Checkpoints:
 
     def latest(self) -> Path | None:
         """The checkpoint directory, or None when the run has none yet."""
-        if not self.path.exists() and self._old.exists():  # interrupted during the swap
+        if self._swap_interrupted():
             self._old.rename(self.path)
         return self.path if (self.path / _META).exists() else None
+
+    def _swap_interrupted(self) -> bool:
+        """:meth:`save` was killed between its renames: the checkpoint is ``.checkpoint.old``."""
+        return not self.path.exists() and self._old.exists()
 
     def meta(self) -> dict:
         return self._read_meta(self.path / _META)
@@ -123,8 +129,7 @@ class Checkpoints:
     def saved_env_steps(self) -> int | None:
         """Env steps of the checkpoint :meth:`latest` would restore (None: none); only reads,
         so it is safe beside the process that writes the run."""
-        swapping = not self.path.exists() and self._old.exists()
-        meta = (self._old if swapping else self.path) / _META
+        meta = (self._old if self._swap_interrupted() else self.path) / _META
         return int(self._read_meta(meta)["env_steps"]) if meta.exists() else None
 
     def _read_meta(self, path: Path) -> dict:
@@ -180,7 +185,7 @@ class Recorder:
         if path is not None:
             meta = self.checkpoints.meta()
             self.env_steps, self._wall_offset = int(meta["env_steps"]), float(meta["wall_s"])
-        dropped = [row for row in self.progress.rows if row["env_steps"] > self.env_steps]
+        dropped = self.progress.truncate(self.env_steps)
         if dropped:
             reached = int(dropped[-1]["env_steps"])
             where = (
@@ -195,7 +200,6 @@ class Recorder:
                 file=sys.stderr,
                 flush=True,
             )
-        self.progress.truncate(self.env_steps)
         return path
 
     def begin(self, evaluate: Callable[[], dict[str, float]]) -> None:
