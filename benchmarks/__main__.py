@@ -3,7 +3,8 @@
     python -m benchmarks run --methods bb-trpl ppo --tasks Reacher5d-dense --seeds 0 1 2 \\
         --env-steps 200000 [--eval-every 10000] [--eval-episodes 10] [--results DIR] \\
         [--set bb-trpl.episodes_per_iteration=38] [--workers N] [--executor local|ray] \\
-        [--ray-address ADDR] [--time-limit SECONDS] [--plateau WINDOW MIN_GAIN] [--threads N]
+        [--ray-address ADDR] [--time-limit SECONDS] [--until HH:MM] [--plateau WINDOW MIN_GAIN]
+        [--threads N]
     python -m benchmarks run --sweep benchmarks/sweeps/example.toml [--workers N] ...
     python -m benchmarks report RESULTS_DIR [RESULTS_DIR ...] --out DIR [--reference et]
         [--threshold 0.5 ...] [--methods et bb-trpl] [--tasks Reacher5d-sparse ...]
@@ -14,7 +15,8 @@ The sweep's fields are those of :class:`benchmarks.sweep.Sweep` (given here as f
 ``--sweep`` file); the report's options are :class:`benchmarks.report.ReportConfig`'s. Every
 value is checked before anything runs: a bad one exits with 2 and a one-line error.
 ``run`` exits with 1 when a run failed, with 130 when the sweep was interrupted (Ctrl-C, or
-SIGTERM as a scheduler sends it: the runs stop, rerun the same command to resume), else 0.
+SIGTERM as a scheduler sends it: the runs stop, rerun the same command to resume), else 0
+(also when ``--until`` deferred runs that would not finish before it).
 """
 
 from __future__ import annotations
@@ -76,6 +78,10 @@ class RunCommand:
     """Ray cluster address; None: start a local one"""
     time_limit: float | None = None
     """stop each run at its first checkpoint after this many seconds; None: never"""
+    until: str | None = None
+    """deadline, HH:MM (local time, its next occurrence) or an ISO 8601 date-time: start a
+    run only if its estimated time left (as `status` estimates it) fits before it, stop every
+    run at its first checkpoint after it; None: no deadline"""
 
 
 @dataclass(frozen=True)
@@ -223,12 +229,13 @@ def _status(command: StatusCommand) -> int:
 
 def _run(command: RunCommand) -> int:
     from benchmarks.executors import run_sweep
-    from benchmarks.spec import check_count, check_time_limit
+    from benchmarks.spec import check_count, check_time_limit, parse_deadline
 
     try:
         sweep, results = sweep_of(command)
         specs = sweep.specs()
         check_time_limit(command.time_limit)
+        deadline = None if command.until is None else parse_deadline(command.until)
         for name in ("workers", "threads"):
             if getattr(command, name) is not None:
                 check_count(f"--{name}", name, getattr(command, name))
@@ -245,6 +252,7 @@ def _run(command: RunCommand) -> int:
             time_limit=command.time_limit,
             plateau=sweep.plateau,
             threads=command.threads,
+            deadline=deadline,
         )
     except KeyboardInterrupt:
         print("sweep interrupted: rerun the same command to resume", file=sys.stderr)

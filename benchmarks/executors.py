@@ -20,12 +20,22 @@ count line (done / running / failed / interrupted / pending).
 - ``ray``: one Ray task (1 CPU) per run, on the cluster at ``ray_address`` or on a local
   Ray instance started here with ``workers`` CPUs. Every node must import the same packages
   (same environment) and see the results directory at the same path (shared filesystem).
+
+With a ``deadline`` (a machine lent until a given time; on a fresh machine the checkpoints of
+runs stopped there are gone) a run starts only if its estimated time to its budget fits
+before it, and every run stops at its first checkpoint after it. The estimate is
+``python -m benchmarks status``'s (:func:`benchmarks.status.seconds_left`) over the sweep's own
+runs, made when the run is about to start (local) or when it is submitted (Ray); a run with
+nothing to estimate from starts. A run that does not fit is ``deferred``: nothing of it is
+written, and a later sweep starts it.
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import ctypes.util
+import datetime
 import multiprocessing
 import os
 import signal
@@ -40,6 +50,7 @@ from benchmarks import provenance
 from benchmarks.plateau import Plateau
 from benchmarks.runner import DONE, STATUSES, RunOutcome, execute
 from benchmarks.spec import RunSpec, check_count, check_time_limit
+from benchmarks.status import run_status, seconds_left
 
 EXECUTORS = ("local", "ray")
 #: seconds between count lines while nothing finishes
@@ -78,6 +89,7 @@ class SweepProgress:
             f"({c['skipped']} skipped), {self.running} running, {c['failed']} failed, "
             f"{c['interrupted']} interrupted, {pending} pending"
             + (f", {c['in use']} in use by another process" if c["in use"] else "")
+            + (f", {c['deferred']} deferred" if c["deferred"] else "")
         )
 
 
@@ -91,6 +103,7 @@ def run_sweep(
     time_limit: float | None = None,
     plateau: Plateau | None = None,
     threads: int | None = None,
+    deadline: datetime.datetime | None = None,
     echo: Callable[[str], None] = print,
 ) -> list[RunOutcome]:
     """Run ``specs`` under the results root ``root``; one outcome per spec, in finish order.
@@ -108,6 +121,8 @@ def run_sweep(
             (:mod:`benchmarks.plateau`; None: every run goes to its budget).
         threads: torch threads per run; default 1 with more than one local worker and on Ray,
             else torch's default (all cores).
+        deadline: start only runs estimated to finish before it, and stop every run at its
+            first checkpoint after it (module docstring); a naive datetime is local time.
         echo: where progress lines go.
     """
     if executor not in EXECUTORS:
@@ -119,6 +134,8 @@ def run_sweep(
     if threads is not None:
         check_count("run_sweep", "threads", threads)
     stop = {"time_limit": check_time_limit(time_limit), "plateau": plateau}  # execute()'s
+    if deadline is not None:
+        stop["deadline"] = deadline.timestamp()
     if threads is None and (executor == "ray" or workers > 1):
         threads = 1
     root = Path(root).resolve()
@@ -134,12 +151,20 @@ def run_sweep(
     echo(
         f"sweep: {len(specs)} runs under {root} ({len(specs) - len(todo)} already done), "
         f"executor {executor}, {workers} workers"
+        + (f", deadline {deadline.astimezone():%Y-%m-%d %H:%M:%S %Z}" if deadline else "")
     )
+
+    def stop_of(spec: RunSpec) -> dict:
+        """``execute()``'s stopping arguments for ``spec``, about to start."""
+        if deadline is None:
+            return stop
+        return {**stop, "needs_s": seconds_needed(specs, root)[specs.index(spec)]}
+
     if todo:
         if executor == "local":
-            _run_local(todo, root, workers, commit, stop, threads, progress)
+            _run_local(todo, root, workers, commit, stop_of, threads, progress)
         else:
-            _run_ray(todo, root, workers, ray_address, commit, stop, threads, progress)
+            _run_ray(todo, root, workers, ray_address, commit, stop_of, threads, progress)
     failed = [o for o in progress.outcomes if o.status == "failed"]
     for outcome in failed:
         echo(
@@ -149,9 +174,24 @@ def run_sweep(
     for outcome in progress.outcomes:
         if outcome.status == "in use":
             echo(f"IN USE {outcome.spec.name}: {outcome.message} (left to it)")
+    deferred = progress.counts["deferred"]
+    if deferred:
+        echo(f"{deferred} run(s) deferred: they would not finish before the deadline")
     if not todo:
         progress.line()
     return progress.outcomes
+
+
+def seconds_needed(specs: list[RunSpec], root: Path) -> list[float | None]:
+    """Each run's estimated seconds to its budget (:func:`benchmarks.status.seconds_left`)
+    from what the run directories of ``specs`` under ``root`` show now; None where there is
+    nothing to estimate from or the run's ``progress.csv`` is unreadable (the run says why)."""
+    statuses = {}
+    for index, spec in enumerate(specs):
+        with contextlib.suppress(ValueError):
+            statuses[index] = run_status(spec, root)
+    left = dict(zip(statuses, seconds_left(list(statuses.values())), strict=True))
+    return [left.get(index) for index in range(len(specs))]
 
 
 #: what a worker runs, imported once by the forkserver when the sweep starts: every run of a
@@ -211,7 +251,7 @@ def _received(reader) -> RunOutcome | None:
         return None
 
 
-def _run_local(specs, root, workers, commit, stop, threads, progress: SweepProgress) -> None:
+def _run_local(specs, root, workers, commit, stop_of, threads, progress: SweepProgress) -> None:
     context = _context()
     queue = list(specs)
     running: dict = {}  # sentinel -> (process, reader, alive, spec, start)
@@ -224,7 +264,7 @@ def _run_local(specs, root, workers, commit, stop, threads, progress: SweepProgr
                 process = context.Process(
                     target=_child,
                     name=spec.name,
-                    args=(spec, str(root), commit, threads, stop, writer, watched),
+                    args=(spec, str(root), commit, threads, stop_of(spec), writer, watched),
                 )
                 process.start()
                 writer.close()
@@ -265,7 +305,7 @@ def _ray_execute(spec, root, commit, threads, stop) -> RunOutcome:
     return execute(spec, Path(root), commit=commit, threads=threads, **stop)
 
 
-def _run_ray(specs, root, workers, address, commit, stop, threads, progress) -> None:
+def _run_ray(specs, root, workers, address, commit, stop_of, threads, progress) -> None:
     import ray
 
     if address is None:
@@ -275,7 +315,7 @@ def _run_ray(specs, root, workers, address, commit, stop, threads, progress) -> 
     try:
         task = ray.remote(num_cpus=1, max_retries=0)(_ray_execute)
         refs = {
-            task.remote(spec, str(root), commit, threads, stop): (spec, time.monotonic())
+            task.remote(spec, str(root), commit, threads, stop_of(spec)): (spec, time.monotonic())
             for spec in specs
         }
         progress.running = len(refs)  # submitted: Ray decides what runs when

@@ -23,6 +23,7 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import datetime
 import json
 import os
@@ -50,8 +51,9 @@ from et_agent.checkpoint import write_text_atomic
 DONE, CONFIG, VERSIONS, ERROR, LOG = "done", "config.json", "versions.json", "error.txt", "log.txt"
 LOCK = ".lock"
 #: outcome statuses: finished now, finished before, raised, stopped at a checkpoint, left to
-#: the other process that holds its lock (another sweep over the same results root)
-STATUSES = ("done", "skipped", "failed", "interrupted", "in use")
+#: the other process that holds its lock (another sweep over the same results root), not
+#: started because it would not finish before the sweep's deadline
+STATUSES = ("done", "skipped", "failed", "interrupted", "in use", "deferred")
 
 
 class RunInUse(RuntimeError):
@@ -135,8 +137,11 @@ def execute(
     threads: int | None = None,
     time_limit: float | None = None,
     plateau: Plateau | None = None,
+    deadline: float | None = None,
+    needs_s: float | None = None,
 ) -> RunOutcome:
-    """Run (or resume, or skip) ``spec`` under ``root``; never raises for a failing run.
+    """Run (or resume, or skip, or defer) ``spec`` under ``root``; never raises for a failing
+    run.
 
     Args:
         spec: the run.
@@ -145,10 +150,22 @@ def execute(
         threads: ``torch.set_num_threads`` for the run (None: torch's default, all cores).
         time_limit: stop at the first checkpoint after this many seconds (None: never).
         plateau: finish the run early once this rule is met (None: at its budget).
+        deadline: ``time.time()`` by which the attempt should end (None: none): the run is
+            deferred (not started, nothing written) if the deadline has passed or
+            ``needs_s`` does not fit before it, else it stops at its first checkpoint after
+            the deadline (or after ``time_limit``, whichever comes first).
+        needs_s: the run's estimated seconds to its budget (None: unknown, it starts).
     """
     run = resolve_run(spec, root, time_limit, plateau)
     if (run.directory / DONE).exists():
         return RunOutcome(spec, "skipped")
+    if deadline is not None:
+        left = deadline - time.time()
+        if left <= 0 or (needs_s is not None and needs_s > left):
+            when = time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(deadline))
+            return RunOutcome(spec, "deferred", _deferral(needs_s, left, when))
+        limit = left if time_limit is None else min(time_limit, left)
+        run = dataclasses.replace(run, time_limit=limit)
     run.directory.mkdir(parents=True, exist_ok=True)
     start = time.monotonic()
     try:
@@ -156,6 +173,15 @@ def execute(
             return _attempt(run, start, commit, threads)
     except RunInUse as error:
         return RunOutcome(spec, "in use", str(error), time.monotonic() - start)
+
+
+def _deferral(needs_s: float | None, left: float, when: str) -> str:
+    if left <= 0:
+        return f"the deadline {when} has passed"
+    return (
+        f"needs about {needs_s:,.0f} s, {left:,.0f} s are left before the deadline {when}; "
+        "a later sweep starts it"
+    )
 
 
 def _attempt(run: Run, start: float, commit: str, threads: int | None) -> RunOutcome:

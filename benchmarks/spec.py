@@ -19,6 +19,7 @@ method converts to its own unit (SB3 timesteps, iterations) inside its adapter o
 
 from __future__ import annotations
 
+import datetime
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -50,6 +51,39 @@ def check_time_limit(seconds: Any) -> float | None:
     if not (math.isfinite(seconds) and seconds >= 0):
         raise ValueError(f"time limit must be a non-negative number of seconds, got {seconds!r}")
     return float(seconds)
+
+
+def parse_deadline(text: str, now: datetime.datetime | None = None) -> datetime.datetime:
+    """The time ``text`` names, timezone-aware and after ``now`` (default: now), else a
+    ``ValueError`` saying what is allowed.
+
+    ``text`` is ``HH:MM`` or ``HH:MM:SS`` (local time: its next occurrence, so ``06:00`` at
+    23:00 is tomorrow) or an ISO 8601 date-time (``2026-12-18T14:40``, local time unless it
+    names an offset such as ``+00:00``).
+    """
+    now = (now or datetime.datetime.now()).astimezone()
+    allowed = "HH:MM, HH:MM:SS or an ISO 8601 date-time such as 2026-12-18T14:40"
+    try:
+        clock = datetime.time.fromisoformat(text)
+    except ValueError:
+        clock = None
+    if clock is not None:
+        if clock.tzinfo is not None:
+            raise ValueError(f"deadline {text!r}: a time of day takes no offset; give {allowed}")
+        deadline = datetime.datetime.combine(now.date(), clock).astimezone()
+        if deadline <= now:
+            deadline = datetime.datetime.combine(
+                now.date() + datetime.timedelta(days=1), clock
+            ).astimezone()
+        return deadline
+    try:
+        deadline = datetime.datetime.fromisoformat(text).astimezone()
+    except ValueError:
+        raise ValueError(f"deadline {text!r} is not a time; give {allowed}") from None
+    if deadline <= now:
+        it_is = now.isoformat(timespec="seconds")
+        raise ValueError(f"deadline {text!r} has passed (it is {it_is})")
+    return deadline
 
 
 @dataclass(frozen=True)

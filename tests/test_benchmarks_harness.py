@@ -2,22 +2,27 @@
 
 from __future__ import annotations
 
+import datetime
 import json
 import math
+import re
 import shutil
+import time
 from pathlib import Path
 
 import gymnasium
 import numpy as np
 import pytest
 
+from benchmarks import runner
 from benchmarks.__main__ import main
 from benchmarks.evaluation import Evaluator, evaluation_contexts
 from benchmarks.executors import run_sweep
 from benchmarks.methods import METHODS, get_method
 from benchmarks.recorder import Recorder, RunInterrupted
+from benchmarks.runner import execute
 from benchmarks.scores import REFERENCE_RETURNS, score_kind, scores, zero_policy_return
-from benchmarks.spec import Run, RunSpec
+from benchmarks.spec import Run, RunSpec, parse_deadline
 from benchmarks.sweep import Sweep, from_toml, parse_assignment
 from benchmarks.tasks import TASKS, get_task
 from et_envs.evaluation import evaluation_contexts as suite_contexts
@@ -255,6 +260,77 @@ def test_a_bad_time_limit_is_refused_where_it_enters(tmp_path, limit):
     assert not any(tmp_path.iterdir())
 
 
+NOON = datetime.datetime(2026, 12, 18, 12, 0).astimezone()
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        ("14:40", datetime.datetime(2026, 12, 18, 14, 40)),
+        ("14:40:30", datetime.datetime(2026, 12, 18, 14, 40, 30)),
+        ("06:00", datetime.datetime(2026, 12, 19, 6, 0)),  # its next occurrence: tomorrow
+        ("2026-12-19T06:00", datetime.datetime(2026, 12, 19, 6, 0)),
+        ("2026-12-18 14:40", datetime.datetime(2026, 12, 18, 14, 40)),
+    ],
+)
+def test_a_deadline_is_a_local_time_after_now(text, expected):
+    deadline = parse_deadline(text, now=NOON)
+    assert deadline == expected.astimezone() and deadline.tzinfo is not None
+
+
+def test_a_deadline_with_an_offset_keeps_it():
+    deadline = parse_deadline("2026-12-19T06:00+05:00", now=NOON)
+    assert deadline.utcoffset() is not None
+    assert deadline == datetime.datetime(2026, 12, 19, 1, 0, tzinfo=datetime.timezone.utc)
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("soon", "is not a time; give HH:MM, HH:MM:SS or an ISO 8601 date-time"),
+        ("25:00", "is not a time"),
+        ("14:40+01:00", "a time of day takes no offset"),
+        ("2026-12-18T11:59", "has passed (it is 2026-12-18T12:00:00"),
+    ],
+)
+def test_a_bad_deadline_says_what_is_allowed(text, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        parse_deadline(text, now=NOON)
+
+
+def test_a_run_that_does_not_fit_before_the_deadline_is_deferred_untouched(tmp_path):
+    soon = time.time() + 60
+    outcome = execute(spec(), tmp_path, deadline=soon, needs_s=3600.0)
+    assert outcome.status == "deferred"
+    assert outcome.message.startswith("needs about 3,600 s, ")
+    assert "s are left before the deadline" in outcome.message
+    passed = execute(spec(), tmp_path, deadline=time.time() - 1)  # nothing to estimate from
+    assert passed.status == "deferred"
+    assert re.fullmatch(r"the deadline \d{4}-\d\d-\d\d \d\d:\d\d:\d\d has passed", passed.message)
+    assert not any(tmp_path.iterdir())  # nothing of either was written
+
+
+@pytest.mark.parametrize(
+    ("time_limit", "needs_s", "expected"),
+    [(None, None, 3600.0), (None, 100.0, 3600.0), (60.0, 100.0, 60.0)],
+)
+def test_a_run_that_fits_stops_by_the_deadline(
+    tmp_path, monkeypatch, time_limit, needs_s, expected
+):
+    limits = []
+
+    def attempt_of(run, start, commit, threads):
+        limits.append(run.time_limit)
+        return runner.RunOutcome(run.spec, "done")
+
+    monkeypatch.setattr(runner, "_attempt", attempt_of)
+    outcome = execute(
+        spec(), tmp_path, time_limit=time_limit, deadline=time.time() + 3600, needs_s=needs_s
+    )
+    assert outcome.status == "done"
+    assert limits == [pytest.approx(expected, abs=5.0)]
+
+
 def test_a_progress_file_of_another_layout_is_refused(tmp_path):
     (tmp_path / "progress.csv").write_text("env_steps,eval_return\n0,1\n")
     with pytest.raises(ValueError, match="delete it to restart the run"):
@@ -330,6 +406,8 @@ RUN = ["run", "--methods", "bb-ppo", "--tasks", REACHER, "--seeds", "0", "--env-
         (["--eval-every", "0"], "eval_every must be a positive integer, got 0"),
         (["--eval-episodes", "0"], "eval_episodes must be a positive integer, got 0"),
         (["--time-limit", "-1"], "time limit must be a non-negative number of seconds"),
+        (["--until", "soon"], "deadline 'soon' is not a time; give HH:MM, HH:MM:SS or an ISO"),
+        (["--until", "2020-01-01T00:00"], "deadline '2020-01-01T00:00' has passed"),
         (["--set", "bb-ppo.learning_rate=abc"], "bb-ppo: learning_rate must be float, got 'abc'"),
         (["--set", "bb-ppo.n_steps=2.5"], "bb-ppo: n_steps must be int, got 2.5"),
         (["--set", "bb-ppo.normalize=3"], "bb-ppo: normalize must be bool or dict, got 3"),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import datetime
 import json
 import os
 
@@ -357,3 +358,42 @@ def test_the_cli_plateau_rule_reaches_the_workers_and_ends_runs_early(tmp_path):
     marker = json.loads((run_dir / "done").read_text())
     assert marker["stopped"] == "plateau" and marker["plateau"] == {"window": 1000, "min_gain": 10}
     assert progress(run_dir)[-1]["env_steps"] == marker["env_steps"] == 2000
+
+
+def test_until_starts_only_the_runs_that_fit_before_the_deadline(tmp_path, capsys):
+    from benchmarks.recorder import progress_columns
+    from benchmarks.tasks import get_task
+
+    results = tmp_path / "results"
+    finished = results / TASK / "bb-trpl" / "seed0"  # a finished sibling: the time estimate
+    finished.mkdir(parents=True)
+    (finished / "done").write_text("{}\n")
+
+    def finished_in(wall_s: float) -> None:
+        columns = progress_columns(get_task(TASK))
+        rows = [
+            dict.fromkeys(columns, "nan") | {"env_steps": s, "wall_s": w}
+            for s, w in ((0, 0.0), (1000, wall_s))
+        ]
+        with (finished / "progress.csv").open("w", newline="") as file:
+            writer = csv.DictWriter(file, fieldnames=columns)
+            writer.writeheader()
+            writer.writerows(rows)
+
+    in_an_hour = (datetime.datetime.now() + datetime.timedelta(hours=1)).strftime("%H:%M:%S")
+    argv = ["run", "--methods", "bb-trpl", *TINY, "--seeds", "0", "1", "2", *TINY_BB_TRPL]
+    argv += ["--results", str(results), "--until", in_an_hour]
+    finished_in(10_000.0)  # its siblings would need about 10,000 s: neither starts
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert ", deadline " in out.splitlines()[0]
+    assert f"deferred    {TASK}/bb-trpl/seed1 (0.0 s): needs about 10,000 s, " in out
+    assert "1/3 done (1 skipped), 0 running, 0 failed, 0 interrupted, 0 pending, 2 deferred" in out
+    assert "2 run(s) deferred: they would not finish before the deadline" in out
+    assert sorted(p.name for p in (results / TASK / "bb-trpl").iterdir()) == ["seed0"]
+
+    finished_in(1.0)  # now they fit, start, and finish well before the deadline
+    assert main(argv) == 0
+    assert "3/3 done (1 skipped)" in capsys.readouterr().out
+    for seed in (1, 2):
+        assert progress(results / TASK / "bb-trpl" / f"seed{seed}")[-1]["env_steps"] == 1000
