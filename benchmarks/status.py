@@ -11,7 +11,8 @@ the sweeps it watches. A run is
 - ``stopped``: it has evaluations but is neither of the above (interrupted, or its process
   died): rerunning the sweep resumes it from its checkpoint, or from 0 env steps where the
   checkpoint is missing (checkpoints are not committed: a clone or another machine has
-  none), which the table says;
+  none), which the table says, as it says when the checkpoint cannot be read (the next
+  attempt fails until it is deleted);
 - ``pending``: nothing of it exists yet.
 
 Time left of a run (seconds of one worker) is read off the finished runs among those given:
@@ -59,7 +60,9 @@ class RunStatus:
         error: the last line of ``error.txt`` for a failed run, else "".
         curve: ``(env_steps, wall_s)`` of every evaluation, shape ``(n, 2)``.
         resumes_from: env steps its next attempt starts from: a stopped or failed run's
-            checkpoint's (0 without one), else ``env_steps``.
+            checkpoint's (0 without one, or with an unreadable one once it is deleted), else
+            ``env_steps``.
+        checkpoint_error: why a stopped or failed run's checkpoint cannot be read, else "".
     """
 
     spec: RunSpec
@@ -71,6 +74,7 @@ class RunStatus:
     error: str
     curve: np.ndarray
     resumes_from: int
+    checkpoint_error: str = ""
 
 
 def run_status(spec: RunSpec, root: Path) -> RunStatus:
@@ -97,9 +101,12 @@ def run_status(spec: RunSpec, root: Path) -> RunStatus:
     else:
         state = "stopped" if rows else "pending"
     env_steps = int(curve[-1, 0]) if rows else 0
-    resumes_from = env_steps
+    resumes_from, checkpoint_error = env_steps, ""
     if state in ("stopped", "failed"):
-        resumes_from = Checkpoints(directory).saved_env_steps() or 0
+        try:
+            resumes_from = Checkpoints(directory).saved_env_steps() or 0
+        except ValueError as unreadable:  # the next attempt raises the same
+            resumes_from, checkpoint_error = 0, str(unreadable)
     score = None
     if rows:
         last = rows[-1]
@@ -116,6 +123,7 @@ def run_status(spec: RunSpec, root: Path) -> RunStatus:
         error=error,
         curve=curve,
         resumes_from=resumes_from,
+        checkpoint_error=checkpoint_error,
     )
 
 
@@ -189,7 +197,9 @@ def format_status(title: str, statuses: Sequence[RunStatus], left: Sequence[floa
         state = status.state
         if status.pid is not None:
             state += f" (pid {status.pid})"
-        if status.resumes_from < status.env_steps:
+        if status.checkpoint_error:
+            state += " (unreadable checkpoint: delete it to restart at 0)"
+        elif status.resumes_from < status.env_steps:
             state += (
                 f" (checkpoint at {status.resumes_from:,})"
                 if status.resumes_from

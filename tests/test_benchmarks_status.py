@@ -127,6 +127,21 @@ def test_a_run_without_its_checkpoint_restarts_from_zero_and_says_so(tmp_path):
     assert "failed (checkpoint at 25): RuntimeError: diverged" in lines[4]
 
 
+def test_a_run_with_an_unreadable_checkpoint_is_marked_not_raised(tmp_path):
+    write_progress(spec(0).run_dir(tmp_path), [(0, 0.0), (50, 10.0), (100, 40.0)])
+    (spec(0).run_dir(tmp_path) / "done").write_text("{}\n")
+    write_progress(spec(1).run_dir(tmp_path), [(0, 0.0), (50, 12.0)])
+    (spec(1).run_dir(tmp_path) / "checkpoint" / "recorder.json").write_text("{truncated")
+    statuses = [run_status(spec(seed), tmp_path) for seed in range(2)]
+    broken = statuses[1]
+    assert (broken.state, broken.resumes_from) == ("stopped", 0)
+    assert "unreadable checkpoint" in broken.checkpoint_error
+    assert "recorder.json" in broken.checkpoint_error
+    assert seconds_left(statuses) == [0.0, pytest.approx(40.0)]  # from 0, once deleted
+    lines = format_status("sweep.toml", statuses, seconds_left(statuses)).splitlines()
+    assert "stopped (unreadable checkpoint: delete it to restart at 0)" in lines[3]
+
+
 def test_the_table_names_every_run_with_its_state_and_estimate(tmp_path):
     write_progress(spec(0).run_dir(tmp_path), [(0, 0.0), (50, 7200.0)])
     statuses = [run_status(spec(seed), tmp_path) for seed in range(2)]
