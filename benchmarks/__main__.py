@@ -3,8 +3,8 @@
     python -m benchmarks run --methods bb-trpl ppo --tasks Reacher5d-dense --seeds 0 1 2 \\
         --env-steps 200000 [--eval-every 10000] [--eval-episodes 10] [--results DIR] \\
         [--set bb-trpl.episodes_per_iteration=38] [--workers N] [--executor local|ray] \\
-        [--ray-address ADDR] [--time-limit SECONDS] [--until HH:MM] [--plateau WINDOW MIN_GAIN]
-        [--threads N]
+        [--ray-address ADDR] [--time-limit SECONDS] [--until HH:MM [--estimate-from SWEEP.toml]]
+        [--plateau WINDOW MIN_GAIN] [--threads N]
     python -m benchmarks run --sweep benchmarks/sweeps/example.toml [--workers N] ...
     python -m benchmarks report RESULTS_DIR [RESULTS_DIR ...] --out DIR [--reference et]
         [--threshold 0.5 ...] [--methods et bb-trpl] [--tasks Reacher5d-sparse ...]
@@ -82,6 +82,9 @@ class RunCommand:
     """deadline, HH:MM (local time, its next occurrence) or an ISO 8601 date-time: start a
     run only if its estimated time left (as `status` estimates it) fits before it, stop every
     run at its first checkpoint after it; None: no deadline"""
+    estimate_from: tuple[Path, ...] = ()
+    """sweep files whose runs also inform --until's estimates (an ablation's reference runs,
+    kept by another sweep); they are read, never run"""
 
 
 @dataclass(frozen=True)
@@ -201,22 +204,22 @@ def _report(command: ReportCommand) -> int:
 
 
 def _status(command: StatusCommand) -> int:
+    from benchmarks import provenance
     from benchmarks.status import format_status, run_status, seconds_left, summary_line
-    from benchmarks.sweep import from_toml
 
     if not command.sweeps:
         raise UsageError("give one or more sweep files")
     read = []
     for path in command.sweeps:
-        try:  # a bad sweep file, or a progress.csv of another harness version
-            sweep, root = from_toml(path)
-            root = command.results or root or DEFAULT_RESULTS
+        sweep, root = _sweep_file(path, command.results)
+        try:  # a progress.csv of another harness version
             read.append((path, root, [run_status(spec, root) for spec in sweep.specs()]))
         except ValueError as error:
             raise UsageError(str(error)) from None
     # estimated over every run given (an ablation's time from its reference runs), each once
     every = {s.spec.run_dir(root): s for _, root, statuses in read for s in statuses}
-    left_of = dict(zip(every, seconds_left(list(every.values())), strict=True))
+    estimates = seconds_left(list(every.values()), provenance.cpu())
+    left_of = dict(zip(every, estimates, strict=True))
     for path, root, statuses in read:
         left = [left_of[s.spec.run_dir(root)] for s in statuses]
         print(format_status(f"{path}: {len(statuses)} runs under {root}", statuses, left))
@@ -225,6 +228,18 @@ def _status(command: StatusCommand) -> int:
             f"all {len(every)} runs: {summary_line(list(every.values()), list(left_of.values()))}"
         )
     return 0
+
+
+def _sweep_file(path: Path, results: Path | None):
+    """The sweep in the TOML file ``path`` and its results root (``results`` if given, else
+    the file's, else the default); a bad file is a :class:`UsageError`."""
+    from benchmarks.sweep import from_toml
+
+    try:
+        sweep, root = from_toml(path)
+    except ValueError as error:
+        raise UsageError(str(error)) from None
+    return sweep, results or root or DEFAULT_RESULTS
 
 
 def _run(command: RunCommand) -> int:
@@ -236,6 +251,9 @@ def _run(command: RunCommand) -> int:
         specs = sweep.specs()
         check_time_limit(command.time_limit)
         deadline = None if command.until is None else parse_deadline(command.until)
+        if command.estimate_from and deadline is None:
+            raise UsageError("--estimate-from informs --until's estimates: give --until too")
+        evidence = [_sweep_file(path, None) for path in command.estimate_from]
         for name in ("workers", "threads"):
             if getattr(command, name) is not None:
                 check_count(f"--{name}", name, getattr(command, name))
@@ -253,6 +271,7 @@ def _run(command: RunCommand) -> int:
             plateau=sweep.plateau,
             threads=command.threads,
             deadline=deadline,
+            estimate_from=[(sweep.specs(), root) for sweep, root in evidence],
         )
     except KeyboardInterrupt:
         print("sweep interrupted: rerun the same command to resume", file=sys.stderr)

@@ -24,10 +24,11 @@ count line (done / running / failed / interrupted / pending).
 With a ``deadline`` (a machine lent until a given time; on a fresh machine the checkpoints of
 runs stopped there are gone) a run starts only if its estimated time to its budget fits
 before it, and every run stops at its first checkpoint after it. The estimate is
-``python -m benchmarks status``'s (:func:`benchmarks.status.seconds_left`) over the sweep's own
-runs, made when the run is about to start (local) or when it is submitted (Ray); a run with
-nothing to estimate from starts. A run that does not fit is ``deferred``: nothing of it is
-written, and a later sweep starts it.
+``python -m benchmarks status``'s (:func:`benchmarks.status.seconds_left`, for this machine's
+CPU) over the sweep's own runs and those of ``estimate_from`` (an ablation's reference runs,
+kept by another sweep), made when the run is about to start (local) or once, when the sweep
+is submitted (Ray); a run with nothing to estimate from starts. A run that does not fit is
+``deferred``: nothing of it is written, and a later sweep starts it.
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from multiprocessing.connection import wait
 from pathlib import Path
 
@@ -104,6 +105,7 @@ def run_sweep(
     plateau: Plateau | None = None,
     threads: int | None = None,
     deadline: datetime.datetime | None = None,
+    estimate_from: Sequence[tuple[Sequence[RunSpec], Path]] = (),
     echo: Callable[[str], None] = print,
 ) -> list[RunOutcome]:
     """Run ``specs`` under the results root ``root``; one outcome per spec, in finish order.
@@ -123,6 +125,8 @@ def run_sweep(
             else torch's default (all cores).
         deadline: start only runs estimated to finish before it, and stop every run at its
             first checkpoint after it (module docstring); a naive datetime is local time.
+        estimate_from: more runs, as ``(specs, results root)`` pairs, whose directories
+            inform the deadline's estimates (read, never run).
         echo: where progress lines go.
     """
     if executor not in EXECUTORS:
@@ -154,17 +158,19 @@ def run_sweep(
         + (f", deadline {deadline.astimezone():%Y-%m-%d %H:%M:%S %Z}" if deadline else "")
     )
 
-    def stop_of(spec: RunSpec) -> dict:
-        """``execute()``'s stopping arguments for ``spec``, about to start."""
+    def stops_of(runs: list[RunSpec]) -> list[dict]:
+        """``execute()``'s stopping arguments for ``runs``, about to start or be submitted,
+        from what the run directories show now."""
         if deadline is None:
-            return stop
-        return {**stop, "needs_s": seconds_needed(specs, root)[specs.index(spec)]}
+            return [stop] * len(runs)
+        needed = seconds_needed(specs, root, estimate_from)
+        return [{**stop, "needs_s": needed[specs.index(spec)]} for spec in runs]
 
     if todo:
         if executor == "local":
-            _run_local(todo, root, workers, commit, stop_of, threads, progress)
+            _run_local(todo, root, workers, commit, stops_of, threads, progress)
         else:
-            _run_ray(todo, root, workers, ray_address, commit, stop_of, threads, progress)
+            _run_ray(todo, root, workers, ray_address, commit, stops_of, threads, progress)
     failed = [o for o in progress.outcomes if o.status == "failed"]
     for outcome in failed:
         echo(
@@ -182,16 +188,25 @@ def run_sweep(
     return progress.outcomes
 
 
-def seconds_needed(specs: list[RunSpec], root: Path) -> list[float | None]:
-    """Each run's estimated seconds to its budget (:func:`benchmarks.status.seconds_left`)
-    from what the run directories of ``specs`` under ``root`` show now; None where there is
-    nothing to estimate from or the run's ``progress.csv`` is unreadable (the run says why)."""
+def seconds_needed(
+    specs: list[RunSpec], root: Path, evidence: Sequence[tuple[Sequence[RunSpec], Path]] = ()
+) -> list[float | None]:
+    """Each run's estimated seconds to its budget on this machine's CPU
+    (:func:`benchmarks.status.seconds_left`) from what the run directories of ``specs`` under
+    ``root``, and of the ``(specs, root)`` pairs of ``evidence``, show now; None where there
+    is nothing to estimate from or the run's ``progress.csv`` is unreadable (the run says
+    why). A run directory named twice is read once."""
     statuses = {}
-    for index, spec in enumerate(specs):
-        with contextlib.suppress(ValueError):
-            statuses[index] = run_status(spec, root)
-    left = dict(zip(statuses, seconds_left(list(statuses.values())), strict=True))
-    return [left.get(index) for index in range(len(specs))]
+    named = [(spec, Path(root)) for spec in specs]
+    named += [(spec, Path(where)) for runs, where in evidence for spec in runs]
+    for spec, where in named:
+        directory = spec.run_dir(where).resolve()
+        if directory not in statuses:
+            with contextlib.suppress(ValueError):
+                statuses[directory] = run_status(spec, where)
+    left = seconds_left(list(statuses.values()), provenance.cpu())
+    left_of = dict(zip(statuses, left, strict=True))
+    return [left_of.get(spec.run_dir(root).resolve()) for spec in specs]
 
 
 #: what a worker runs, imported once by the forkserver when the sweep starts: every run of a
@@ -251,7 +266,7 @@ def _received(reader) -> RunOutcome | None:
         return None
 
 
-def _run_local(specs, root, workers, commit, stop_of, threads, progress: SweepProgress) -> None:
+def _run_local(specs, root, workers, commit, stops_of, threads, progress: SweepProgress) -> None:
     context = _context()
     queue = list(specs)
     running: dict = {}  # sentinel -> (process, reader, alive, spec, start)
@@ -264,7 +279,7 @@ def _run_local(specs, root, workers, commit, stop_of, threads, progress: SweepPr
                 process = context.Process(
                     target=_child,
                     name=spec.name,
-                    args=(spec, str(root), commit, threads, stop_of(spec), writer, watched),
+                    args=(spec, str(root), commit, threads, *stops_of([spec]), writer, watched),
                 )
                 process.start()
                 writer.close()
@@ -305,7 +320,7 @@ def _ray_execute(spec, root, commit, threads, stop) -> RunOutcome:
     return execute(spec, Path(root), commit=commit, threads=threads, **stop)
 
 
-def _run_ray(specs, root, workers, address, commit, stop_of, threads, progress) -> None:
+def _run_ray(specs, root, workers, address, commit, stops_of, threads, progress) -> None:
     import ray
 
     if address is None:
@@ -315,8 +330,8 @@ def _run_ray(specs, root, workers, address, commit, stop_of, threads, progress) 
     try:
         task = ray.remote(num_cpus=1, max_retries=0)(_ray_execute)
         refs = {
-            task.remote(spec, str(root), commit, threads, stop_of(spec)): (spec, time.monotonic())
-            for spec in specs
+            task.remote(spec, str(root), commit, threads, stop): (spec, time.monotonic())
+            for spec, stop in zip(specs, stops_of(specs), strict=True)
         }
         progress.running = len(refs)  # submitted: Ray decides what runs when
         progress.line()

@@ -58,15 +58,26 @@ def versions(packages: tuple[str, ...] = PACKAGES) -> dict[str, str]:
 
 def machine() -> str:
     """One line describing this machine: OS, processor, cores visible to us."""
-    cpu = platform.processor() or platform.machine()
+    return f"{platform.system()} {platform.release()}, {cpu()}"
+
+
+def cpu() -> str:
+    """This machine's processor and the cores visible to us, as :func:`machine` ends."""
+    name = platform.processor() or platform.machine()
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
             if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
+                name = line.split(":", 1)[1].strip()
                 break
     except OSError:
         pass
-    return f"{platform.system()} {platform.release()}, {cpu}, {len(os.sched_getaffinity(0))} cores"
+    return f"{name}, {len(os.sched_getaffinity(0))} cores"
+
+
+def cpu_of(machine_line: str) -> str:
+    """The :func:`cpu` part of a :func:`machine` line (a run attempt's record): the same on
+    two machines with the same processor and cores whatever their kernels."""
+    return machine_line.split(", ", 1)[-1]
 
 
 def command_line(module: str) -> str:

@@ -23,8 +23,10 @@ finished sibling, runs of the same task, method and budget with other overrides 
 ablation's reference runs) give that curve, scaled by the run's own wall clock over theirs
 at the env steps it has reached. Without either it is extrapolated linearly from the run's
 own rate, or, for a pending run, from its started siblings' mean rate; with nothing of its
-kind started it is unknown. Times measured on another machine (a run resumed elsewhere) are
-taken as they are.
+kind started it is unknown. Given the CPU the estimate is for (``status`` and ``run
+--until`` give this machine's), finished runs made wholly on that CPU (every attempt in their
+``versions.json``) are preferred over the others of their kind: a run's wall clock differs
+by CPU more than by seed. Times of runs made on several machines are taken as they are.
 """
 
 from __future__ import annotations
@@ -37,8 +39,9 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmarks.provenance import cpu_of
 from benchmarks.recorder import PROGRESS, Checkpoints, ProgressLog, progress_columns
-from benchmarks.runner import DONE, ERROR, LOCK
+from benchmarks.runner import DONE, ERROR, LOCK, VERSIONS
 from benchmarks.scores import scores
 from benchmarks.spec import RunSpec
 from benchmarks.tasks import get_task
@@ -63,6 +66,8 @@ class RunStatus:
             checkpoint's (0 without one, or with an unreadable one once it is deleted), else
             ``env_steps``.
         checkpoint_error: why a stopped or failed run's checkpoint cannot be read, else "".
+        cpus: the CPUs its attempts ran on (:func:`benchmarks.provenance.cpu`), each once,
+            in order; empty without a readable ``versions.json``.
     """
 
     spec: RunSpec
@@ -75,6 +80,7 @@ class RunStatus:
     curve: np.ndarray
     resumes_from: int
     checkpoint_error: str = ""
+    cpus: tuple[str, ...] = ()
 
 
 def run_status(spec: RunSpec, root: Path) -> RunStatus:
@@ -124,22 +130,38 @@ def run_status(spec: RunSpec, root: Path) -> RunStatus:
         curve=curve,
         resumes_from=resumes_from,
         checkpoint_error=checkpoint_error,
+        cpus=_cpus(directory / VERSIONS),
     )
 
 
-def seconds_left(statuses: Sequence[RunStatus]) -> list[float | None]:
+def _cpus(versions: Path) -> tuple[str, ...]:
+    try:
+        attempts = json.loads(versions.read_text())["attempts"]
+        machines = [cpu_of(attempt["machine"]) for attempt in attempts]
+    except (OSError, ValueError, KeyError, TypeError):  # absent, or not the runner's record
+        return ()
+    return tuple(dict.fromkeys(machines))
+
+
+def seconds_left(statuses: Sequence[RunStatus], cpu: str | None = None) -> list[float | None]:
     """Estimated seconds each run still needs to its budget (module docstring), in order;
-    0 for a done run, None where nothing to estimate from exists."""
+    0 for a done run, None where nothing to estimate from exists.
+
+    Args:
+        statuses: the runs, and the finished runs to estimate from.
+        cpu: the CPU the estimate is for (:func:`benchmarks.provenance.cpu`): finished runs
+            made wholly on it are preferred; None: every finished run alike.
+    """
     finished: dict[tuple, list[np.ndarray]] = {}
     for status in statuses:
         if status.state == "done" and len(status.curve):
             for key in (_sibling_key(status.spec), _kin_key(status.spec)):
-                finished.setdefault(key, []).append(status.curve)
+                finished.setdefault(key, []).append(status)
     rates: dict[tuple, list[float]] = {}
     for status in statuses:
         if status.env_steps > 0:
             rates.setdefault(_sibling_key(status.spec), []).append(status.wall_s / status.env_steps)
-    return [_seconds_left(status, finished, rates) for status in statuses]
+    return [_seconds_left(status, finished, rates, cpu) for status in statuses]
 
 
 def _sibling_key(spec: RunSpec) -> tuple:
@@ -152,16 +174,21 @@ def _kin_key(spec: RunSpec) -> tuple:
 
 
 def _seconds_left(
-    status: RunStatus, finished: dict[tuple, list[np.ndarray]], rates: dict[tuple, list[float]]
+    status: RunStatus,
+    finished: dict[tuple, list[RunStatus]],
+    rates: dict[tuple, list[float]],
+    cpu: str | None,
 ) -> float | None:
     if status.state == "done":
         return 0.0
     budget, start, reached = status.spec.env_steps, status.resumes_from, status.env_steps
     siblings = finished.get(_sibling_key(status.spec))
     kin = finished.get(_kin_key(status.spec))
-    for curves, scaled in ((siblings, False), (kin, True)):
-        if not curves:
+    for runs, scaled in ((siblings, False), (kin, True)):
+        if not runs:
             continue
+        on_cpu = [run for run in runs if cpu is not None and run.cpus == (cpu,)]
+        curves = [run.curve for run in on_cpu or runs]
         at_budget, at_start, at_reached = (
             np.mean([np.interp(steps, c[:, 0], c[:, 1]) for c in curves])
             for steps in (budget, start, reached)

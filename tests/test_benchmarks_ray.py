@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import datetime
+
 import pytest
 
-from benchmarks import provenance
+from benchmarks import executors, provenance
 from benchmarks.executors import run_sweep
 from benchmarks.spec import RunSpec
 
@@ -28,13 +30,22 @@ def test_a_tiny_sweep_on_a_local_ray_instance(tmp_path, monkeypatch):
         for seed in (0, 1)
     ]
     lines: list[str] = []
+    estimates = []  # with a deadline, the runs' time estimates are made once, at submission
+    monkeypatch.setattr(
+        executors,
+        "seconds_needed",
+        lambda *args, real=executors.seconds_needed: estimates.append(args) or real(*args),
+    )
+    in_an_hour = datetime.datetime.now() + datetime.timedelta(hours=1)
     try:  # run_sweep starts ray.init(num_cpus=2, include_dashboard=False) itself
-        outcomes = run_sweep(specs, tmp_path, executor="ray", workers=2, echo=lines.append)
+        outcomes = run_sweep(
+            specs, tmp_path, executor="ray", workers=2, deadline=in_an_hour, echo=lines.append
+        )
     finally:
         if ray.is_initialized():
             ray.shutdown()
     assert sorted(o.status for o in outcomes) == ["done", "done"], [o.message for o in outcomes]
-    assert not ray.is_initialized()
+    assert not ray.is_initialized() and len(estimates) == 1
     for spec in specs:
         assert (spec.run_dir(tmp_path) / "done").exists()
     assert any("2/2 done" in line for line in lines)

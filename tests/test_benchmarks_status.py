@@ -97,6 +97,35 @@ def test_an_ablation_without_finished_runs_follows_its_reference_runs_scaled(tmp
     assert left == [0.0, pytest.approx(60.0), pytest.approx(40.0), None]
 
 
+def write_attempts(run_dir, *machines: str) -> None:
+    """A versions.json as the runner writes it, one attempt per machine line."""
+    attempts = [{"started": "2026-12-18T00:00:00+00:00", "machine": m} for m in machines]
+    (run_dir / "versions.json").write_text(json.dumps({"attempts": attempts}))
+
+
+def test_finished_runs_on_the_estimates_cpu_are_preferred(tmp_path):
+    amd, intel = "AMD EPYC, 2 cores", "Intel(R) Xeon(R) Processor, 2 cores"
+    for seed, wall_s, machines in (
+        (0, 40.0, [f"Linux 6.1-a, {amd}"]),
+        (1, 80.0, [f"Linux 6.1-b, {amd}"]),  # another kernel, the same CPU
+        (2, 400.0, [f"Linux 6.1-c, {intel}"]),
+        (3, 1000.0, [f"Linux 6.1-a, {amd}", f"Linux 6.1-c, {intel}"]),  # resumed elsewhere
+    ):
+        write_progress(spec(seed).run_dir(tmp_path), [(0, 0.0), (100, wall_s)])
+        (spec(seed).run_dir(tmp_path) / "done").write_text("{}\n")
+        write_attempts(spec(seed).run_dir(tmp_path), *machines)
+    statuses = [run_status(spec(seed), tmp_path) for seed in range(5)]
+    assert statuses[3].cpus == (amd, intel) and statuses[4].cpus == ()
+
+    assert seconds_left(statuses, amd)[4] == pytest.approx(60.0)  # seeds 0 and 1 only
+    assert seconds_left(statuses, intel)[4] == pytest.approx(400.0)
+    # no finished run made wholly on the CPU, or none given: every finished run
+    assert seconds_left(statuses, "Apple M4, 10 cores")[4] == pytest.approx(380.0)
+    assert seconds_left(statuses)[4] == pytest.approx(380.0)
+    (spec(0).run_dir(tmp_path) / "versions.json").write_text("{not json")
+    assert run_status(spec(0), tmp_path).cpus == ()
+
+
 def test_without_a_finished_sibling_time_left_is_extrapolated_from_the_rates(tmp_path):
     write_progress(spec(0).run_dir(tmp_path), [(0, 0.0), (50, 20.0)])  # 0.4 s per env step
     write_progress(spec(1).run_dir(tmp_path), [(0, 0.0), (25, 5.0)])  # 0.2 s per env step

@@ -360,30 +360,35 @@ def test_the_cli_plateau_rule_reaches_the_workers_and_ends_runs_early(tmp_path):
     assert progress(run_dir)[-1]["env_steps"] == marker["env_steps"] == 2000
 
 
-def test_until_starts_only_the_runs_that_fit_before_the_deadline(tmp_path, capsys):
+def write_finished(run_dir, wall_s: float) -> None:
+    """A finished run of 1000 env steps that took ``wall_s`` seconds (``done`` marker and
+    progress rows at 0 and 1000 env steps)."""
     from benchmarks.recorder import progress_columns
     from benchmarks.tasks import get_task
 
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "done").write_text("{}\n")
+    columns = progress_columns(get_task(TASK))
+    rows = [
+        dict.fromkeys(columns, "nan") | {"env_steps": s, "wall_s": w}
+        for s, w in ((0, 0.0), (1000, wall_s))
+    ]
+    with (run_dir / "progress.csv").open("w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=columns)
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def in_an_hour() -> str:
+    return (datetime.datetime.now() + datetime.timedelta(hours=1)).strftime("%H:%M:%S")
+
+
+def test_until_starts_only_the_runs_that_fit_before_the_deadline(tmp_path, capsys):
     results = tmp_path / "results"
     finished = results / TASK / "bb-trpl" / "seed0"  # a finished sibling: the time estimate
-    finished.mkdir(parents=True)
-    (finished / "done").write_text("{}\n")
-
-    def finished_in(wall_s: float) -> None:
-        columns = progress_columns(get_task(TASK))
-        rows = [
-            dict.fromkeys(columns, "nan") | {"env_steps": s, "wall_s": w}
-            for s, w in ((0, 0.0), (1000, wall_s))
-        ]
-        with (finished / "progress.csv").open("w", newline="") as file:
-            writer = csv.DictWriter(file, fieldnames=columns)
-            writer.writeheader()
-            writer.writerows(rows)
-
-    in_an_hour = (datetime.datetime.now() + datetime.timedelta(hours=1)).strftime("%H:%M:%S")
     argv = ["run", "--methods", "bb-trpl", *TINY, "--seeds", "0", "1", "2", *TINY_BB_TRPL]
-    argv += ["--results", str(results), "--until", in_an_hour]
-    finished_in(10_000.0)  # its siblings would need about 10,000 s: neither starts
+    argv += ["--results", str(results), "--until", in_an_hour()]
+    write_finished(finished, 10_000.0)  # its siblings would need about 10,000 s: neither starts
     assert main(argv) == 0
     out = capsys.readouterr().out
     assert ", deadline " in out.splitlines()[0]
@@ -392,8 +397,38 @@ def test_until_starts_only_the_runs_that_fit_before_the_deadline(tmp_path, capsy
     assert "2 run(s) deferred: they would not finish before the deadline" in out
     assert sorted(p.name for p in (results / TASK / "bb-trpl").iterdir()) == ["seed0"]
 
-    finished_in(1.0)  # now they fit, start, and finish well before the deadline
+    write_finished(finished, 1.0)  # now they fit, start, and finish well before the deadline
     assert main(argv) == 0
     assert "3/3 done (1 skipped)" in capsys.readouterr().out
     for seed in (1, 2):
         assert progress(results / TASK / "bb-trpl" / f"seed{seed}")[-1]["env_steps"] == 1000
+
+
+def test_estimate_from_lends_another_sweeps_runs_to_the_deadline(tmp_path, capsys):
+    from benchmarks.executors import seconds_needed
+
+    reference = tmp_path / "reference.toml"  # the reference runs of an ablation, finished
+    reference.write_text(
+        f'methods = ["bb-trpl"]\ntasks = ["{TASK}"]\nseeds = [0]\nenv_steps = 1000\n'
+        'eval_every = 500\neval_episodes = 2\nresults = "results"\n'
+    )
+    write_finished(tmp_path / "results" / TASK / "bb-trpl" / "seed0", 10_000.0)
+    ablation = tmp_path / "ablation"
+    specs = [
+        RunSpec("bb-trpl", TASK, seed, 1000, 500, 2, overrides=(("episodes_per_iteration", 5),))
+        for seed in (0, 1)
+    ]
+    assert seconds_needed(specs, ablation) == [None, None]  # nothing of its own kind has run
+    evidence = [([RunSpec("bb-trpl", TASK, 0, 1000, 500, 2)], tmp_path / "results")]
+    assert seconds_needed(specs, ablation, evidence) == [10_000.0, 10_000.0]
+
+    argv = ["run", "--methods", "bb-trpl", *TINY, "--seeds", "0", "1", *TINY_BB_TRPL]
+    argv += ["--results", str(ablation), "--estimate-from", str(reference)]
+    assert main([*argv, "--until", in_an_hour()]) == 0
+    out = capsys.readouterr().out
+    assert f"deferred    {TASK}/bb-trpl/seed0 (0.0 s): needs about 10,000 s, " in out
+    assert "2 run(s) deferred" in out and not (ablation / TASK).exists()
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 2
+    assert "--estimate-from informs --until's estimates" in capsys.readouterr().err
