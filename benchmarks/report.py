@@ -40,6 +40,8 @@ Statistics follow Agarwal et al. (2021) through rliable, on the scores of
   env-step count among the two methods' runs there), IQM [CI] of both and the probability of
   improvement of the reference (``metrics.probability_of_improvement``, independent
   stratified bootstrap CI);
+  and on each of those tasks scored by success rate, the same of the evaluation return (where
+  every run scores 0 the success rate's probability is 0.5, the returns still differ);
 - performance profiles (``library.create_performance_profile``).
 
 rliable draws its bootstrap indices from NumPy's global generator, so every estimate here is
@@ -230,6 +232,9 @@ class Report:
     # score 0 still differ in return)
     returns_at: dict[str, dict[str, dict[int, Estimate]]] = field(default_factory=dict)
     pairs: dict[str, Pair] = field(default_factory=dict)  # method -> it against the reference
+    # task -> method -> the same comparison of the return on one task scored by success rate
+    # (runs that all score 0 still differ in return; returns are not comparable over tasks)
+    return_pairs: dict[str, dict[str, Pair]] = field(default_factory=dict)
     # task -> method -> env steps of it and the reference to a quality both reach
     shared_quality: dict[str, dict[str, SharedQuality]] = field(default_factory=dict)
     profile_taus: list[float] = field(default_factory=list)
@@ -765,21 +770,33 @@ def _pairs(report: Report, runs: list[Run], methods: list[str], config: ReportCo
                 f"{reference} both have: no budget-matched comparison"
             )
             continue
-        per_task = {m: runs_by_task(runs, m, tasks) for m in pair}
-        budget = float(
-            min(r.progress["env_steps"].iloc[-1] for m in pair for t in per_task[m] for r in t)
-        )
-        at_budget = {
-            m: [np.array([carried_forward(r, np.array([budget]))[0] for r in t]) for t in runs_m]
-            for m, runs_m in per_task.items()
-        }
-        report.pairs[method] = Pair(
-            tasks=tasks,
-            env_steps=budget,
-            seeds={m: [[r.seed for r in t] for t in runs_m] for m, runs_m in per_task.items()},
-            scores={m: _estimate([at_budget[m]], iqm, config) for m in pair},
-            improvement=_estimate([at_budget[reference], at_budget[method]], improvement, config),
-        )
+        report.pairs[method] = _pair(runs, pair, tasks, config)
+        for task in tasks:
+            if score_kind(get_task(task)) == "success rate":
+                return_pair = _pair(runs, pair, [task], config, "eval_return")
+                report.return_pairs.setdefault(task, {})[method] = return_pair
+
+
+def _pair(
+    runs: list[Run], pair: tuple[str, str], tasks: list[str], config: ReportConfig, column="score"
+) -> Pair:
+    """``pair`` (the reference, a method) compared on ``tasks``: each run's ``column`` at
+    the smallest final env-step count among their runs there (carried forward)."""
+    per_task = {m: runs_by_task(runs, m, tasks) for m in pair}
+    budget = float(
+        min(r.progress["env_steps"].iloc[-1] for m in pair for t in per_task[m] for r in t)
+    )
+    at_budget = {
+        m: [np.array([carried_forward(r, np.array([budget]), column)[0] for r in t]) for t in ts]
+        for m, ts in per_task.items()
+    }
+    return Pair(
+        tasks=tasks,
+        env_steps=budget,
+        seeds={m: [[r.seed for r in t] for t in ts] for m, ts in per_task.items()},
+        scores={m: _estimate([at_budget[m]], iqm, config) for m in pair},
+        improvement=_estimate([at_budget[m] for m in pair], improvement, config),
+    )
 
 
 def seed_counts(per_task_seeds: list[list[int]]) -> str:
@@ -1076,6 +1093,28 @@ def _markdown(report: Report, figures: dict[str, str]) -> str:
                 f"{pair.scores[method]} | {pair.improvement} |"
             )
         lines += _images(figures, ["probability_of_improvement"])
+    if report.return_pairs:
+        ref = config.reference
+        lines += [
+            "### On the return (tasks scored by success rate)",
+            "",
+            f"The same comparison of the evaluation return, one task at a time (returns of "
+            f"different tasks are not comparable): where every run scores the same success "
+            f"rate, P({ref} > method) of the success rate is 0.5 and says nothing, while the "
+            "returns still tell the methods apart.",
+            "",
+            f"| task | method | env steps | seeds ({ref} / method) | IQM return {ref} "
+            f"| IQM return method | P({ref} > method) |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for task, per_method in report.return_pairs.items():
+            for method, pair in per_method.items():
+                lines.append(
+                    f"| {task} | {method} | {pair.env_steps:,.0f} | "
+                    f"{seed_counts(pair.seeds[ref])} / {seed_counts(pair.seeds[method])} | "
+                    f"{pair.scores[ref]} | {pair.scores[method]} | {pair.improvement} |"
+                )
+        lines.append("")
     if report.profiles:
         lines += [
             "## Performance profile",

@@ -40,7 +40,9 @@ def no_git(monkeypatch):
     monkeypatch.setattr(provenance, "git_commit", lambda: "test-commit")
 
 
-def write_run(root, task, method, seed, score, done=True, steps=STEPS):
+def write_run(root, task, method, seed, score, done=True, steps=STEPS, returns=None):
+    """A run's folder whose evaluations score ``score`` at ``steps``; its returns follow the
+    score unless ``returns`` gives them."""
     run_dir = root / task / method / f"seed{seed}"
     run_dir.mkdir(parents=True)
     spec = {"method": method, "task": task, "seed": seed, "env_steps": int(steps[-1])}
@@ -48,13 +50,15 @@ def write_run(root, task, method, seed, score, done=True, steps=STEPS):
     reference = REFERENCE_RETURNS.get(task)
     columns = progress_columns(get_task(task))
     lines = [",".join(columns)]
-    for count, value in zip(steps, score, strict=True):
+    for index, (count, value) in enumerate(zip(steps, score, strict=True)):
         row = dict.fromkeys(columns, 0.1)
         row["env_steps"], row["wall_s"] = count, count / 100
         row["eval_success"] = value if task == BOX else float("nan")
         row["eval_return"] = (
             reference.low + value * (reference.high - reference.low) if reference else 100 * value
         )
+        if returns is not None:
+            row["eval_return"] = returns[index]
         lines.append(",".join(repr(float(row[c])) for c in columns))
     (run_dir / "progress.csv").write_text("\n".join(lines) + "\n")
     if done:
@@ -360,6 +364,29 @@ def test_budget_matched_comparison_uses_the_pairs_tasks_and_common_budget(tmp_pa
     text = write_report(root, tmp_path / "out", CONFIG).read_text()
     assert "## Budget-matched comparison with et" in text
     assert f"| bb-trpl | {BOX}, {REACHER} | 4,000 | 5 / 5 |" in text
+
+
+def test_on_tasks_scored_by_success_the_returns_are_compared_too(tmp_path):
+    root = tmp_path / "results"
+    never = np.zeros(len(STEPS))  # no run ever succeeds
+    for seed, (ours, theirs) in enumerate(((-150.0, -160.0), (-151.0, -156.0), (-152.0, -150.5))):
+        write_run(root, BOX, "et", seed, never, returns=np.full(len(STEPS), ours))
+        write_run(root, BOX, "bb-trpl", seed, never, returns=np.full(len(STEPS), theirs))
+        for method in ("et", "bb-trpl"):  # scored by normalised return: no return comparison
+            write_run(root, REACHER, method, seed, CURVES[method](STEPS))
+    report = build_report(root, CONFIG)
+    assert report.pairs["bb-trpl"].tasks == [BOX, REACHER]
+    assert list(report.return_pairs) == [BOX]
+    pair = report.return_pairs[BOX]["bb-trpl"]
+    assert pair.tasks == [BOX] and pair.env_steps == 10_000.0
+    # et ahead in 7 of the 9 seed pairs (-152 and -151 lose to -150.5)
+    assert pair.improvement.point == pytest.approx(7 / 9)
+    assert pair.improvement.low < pair.improvement.point <= pair.improvement.high
+    assert pair.scores["et"].point == pytest.approx(-151.0)  # IQM of 3 runs: their mean
+    assert pair.scores["bb-trpl"].point == pytest.approx(-155.5)
+    text = write_report(root, tmp_path / "out", CONFIG).read_text()
+    assert "### On the return (tasks scored by success rate)" in text
+    assert f"| {BOX} | bb-trpl | 10,000 | 3 / 3 | -151 [" in text
 
 
 def test_a_stratified_bootstrap_over_tasks_with_different_numbers_of_runs():
