@@ -21,9 +21,12 @@ count the run resumes from to their budget (a run's wall clock per env step is n
 an ``et`` run's seed phase is cheap, so a linear guess from a young run is short). Without a
 finished sibling, runs of the same task, method and budget with other overrides (an
 ablation's reference runs) give that curve, scaled by the run's own wall clock over theirs
-at the env steps it has reached. Without either it is extrapolated linearly from the run's
-own rate, or, for a pending run, from its started siblings' mean rate; with nothing of its
-kind started it is unknown. Given the CPU the estimate is for (``status`` and ``run
+at the env steps it has reached. Without those, runs of the same method, overrides and budget
+on the task's other rewards (same family: ``BoxPush-dense`` for ``BoxPush-sparse``; the
+simulator and the method set the wall clock, the reward barely does) give it the same way.
+Without any it is extrapolated linearly from the run's own rate, or, for a pending run, from
+its started siblings' mean rate, else its family's; with nothing of its kind started it is
+unknown. Given the CPU the estimate is for (``status`` and ``run
 --until`` give this machine's), finished runs made wholly on that CPU (every attempt in their
 ``versions.json``) are preferred over the others of their kind: a run's wall clock differs
 by CPU more than by seed. Times of runs made on several machines are taken as they are.
@@ -155,12 +158,13 @@ def seconds_left(statuses: Sequence[RunStatus], cpu: str | None = None) -> list[
     finished: dict[tuple, list[np.ndarray]] = {}
     for status in statuses:
         if status.state == "done" and len(status.curve):
-            for key in (_sibling_key(status.spec), _kin_key(status.spec)):
+            for key in _estimate_keys(status.spec):
                 finished.setdefault(key, []).append(status)
     rates: dict[tuple, list[float]] = {}
     for status in statuses:
         if status.env_steps > 0:
-            rates.setdefault(_sibling_key(status.spec), []).append(status.wall_s / status.env_steps)
+            for key in (_sibling_key(status.spec), _family_key(status.spec)):
+                rates.setdefault(key, []).append(status.wall_s / status.env_steps)
     return [_seconds_left(status, finished, rates, cpu) for status in statuses]
 
 
@@ -173,6 +177,17 @@ def _kin_key(spec: RunSpec) -> tuple:
     return spec.task, spec.method, None, spec.env_steps
 
 
+def _family_key(spec: RunSpec) -> tuple:
+    """Runs of the same method, overrides and budget on any task of the same family."""
+    overrides = json.dumps(spec.overrides, sort_keys=True)
+    return ("family", get_task(spec.task).family), spec.method, overrides, spec.env_steps
+
+
+def _estimate_keys(spec: RunSpec) -> tuple[tuple, ...]:
+    """The keys of the finished runs a run's estimate is read from, the closest first."""
+    return _sibling_key(spec), _kin_key(spec), _family_key(spec)
+
+
 def _seconds_left(
     status: RunStatus,
     finished: dict[tuple, list[RunStatus]],
@@ -182,9 +197,8 @@ def _seconds_left(
     if status.state == "done":
         return 0.0
     budget, start, reached = status.spec.env_steps, status.resumes_from, status.env_steps
-    siblings = finished.get(_sibling_key(status.spec))
-    kin = finished.get(_kin_key(status.spec))
-    for runs, scaled in ((siblings, False), (kin, True)):
+    for index, key in enumerate(_estimate_keys(status.spec)):
+        runs, scaled = finished.get(key), index > 0
         if not runs:
             continue
         on_cpu = [run for run in runs if cpu is not None and run.cpus == (cpu,)]
@@ -197,7 +211,7 @@ def _seconds_left(
         return max(float(scale * (at_budget - at_start)), 0.0)
     if reached > 0:
         return status.wall_s / reached * (budget - start)
-    started = rates.get(_sibling_key(status.spec))
+    started = rates.get(_sibling_key(status.spec)) or rates.get(_family_key(status.spec))
     return float(np.mean(started)) * budget if started else None
 
 

@@ -97,6 +97,28 @@ def test_an_ablation_without_finished_runs_follows_its_reference_runs_scaled(tmp
     assert left == [0.0, pytest.approx(60.0), pytest.approx(40.0), None]
 
 
+def test_a_task_without_runs_of_its_kind_follows_its_familys_other_rewards(tmp_path):
+    def on(task: str, seed: int) -> RunSpec:
+        return RunSpec("bb-ppo", task, seed, env_steps=100, eval_every=50)
+
+    write_progress(on("Reacher5d-dense", 0).run_dir(tmp_path), [(0, 0.0), (50, 20.0)])
+    runs = [on("Reacher5d-dense", 0), on("Reacher5d-sparse", 0), on("HopperJump-nonmarkov", 0)]
+    # only a started run of the family: its rate (0.4 s per env step) over the whole budget
+    assert seconds_left([run_status(s, tmp_path) for s in runs]) == [
+        pytest.approx(20.0),
+        pytest.approx(40.0),
+        None,  # another family tells nothing
+    ]
+    write_progress(on("Reacher5d-dense", 1).run_dir(tmp_path), [(0, 0.0), (50, 10.0), (100, 40.0)])
+    (on("Reacher5d-dense", 1).run_dir(tmp_path) / "done").write_text("{}\n")
+    write_progress(on("Reacher5d-sparse", 1).run_dir(tmp_path), [(0, 0.0), (50, 20.0)])
+    runs += [on("Reacher5d-dense", 1), on("Reacher5d-sparse", 1)]
+    left = seconds_left([run_status(s, tmp_path) for s in runs])
+    # a finished run of the family gives its curve: the pending run its 40 s, the one at 50
+    # env steps, twice as slow there, twice its last 30 s
+    assert left[1] == pytest.approx(40.0) and left[4] == pytest.approx(60.0)
+
+
 def write_attempts(run_dir, *machines: str) -> None:
     """A versions.json as the runner writes it, one attempt per machine line."""
     attempts = [{"started": "2026-12-18T00:00:00+00:00", "machine": m} for m in machines]
