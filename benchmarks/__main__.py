@@ -3,8 +3,9 @@
     python -m benchmarks run --methods bb-trpl ppo --tasks Reacher5d-dense --seeds 0 1 2 \\
         --env-steps 200000 [--eval-every 10000] [--eval-episodes 10] [--results DIR] \\
         [--set bb-trpl.episodes_per_iteration=38] [--workers N] [--executor local|ray] \\
-        [--ray-address ADDR] [--time-limit SECONDS] [--until HH:MM [--estimate-from SWEEP.toml]]
-        [--plateau WINDOW MIN_GAIN] [--threads N]
+        [--ray-address ADDR] [--time-limit SECONDS]
+        [--until HH:MM [--estimate-from SWEEP.toml | --fill]] [--plateau WINDOW MIN_GAIN]
+        [--threads N]
     python -m benchmarks run --sweep benchmarks/sweeps/example.toml [--workers N] ...
     python -m benchmarks report RESULTS_DIR [RESULTS_DIR ...] --out DIR [--reference et]
         [--threshold 0.5 ...] [--methods et bb-trpl] [--tasks Reacher5d-sparse ...]
@@ -85,6 +86,9 @@ class RunCommand:
     estimate_from: tuple[Path, ...] = ()
     """sweep files whose runs also inform --until's estimates (an ablation's reference runs,
     kept by another sweep); they are read, never run"""
+    fill: bool = False
+    """with --until: start runs that will not finish before it too, to stop them at a
+    checkpoint there (a machine that keeps its checkpoints, or ones carried on to the next)"""
 
 
 @dataclass(frozen=True)
@@ -253,6 +257,11 @@ def _run(command: RunCommand) -> int:
         deadline = None if command.until is None else parse_deadline(command.until)
         if command.estimate_from and deadline is None:
             raise UsageError("--estimate-from informs --until's estimates: give --until too")
+        if command.fill and (deadline is None or command.estimate_from):
+            raise UsageError(
+                "--fill starts every run before --until's deadline unestimated: give --until, "
+                "and no --estimate-from"
+            )
         evidence = [_sweep_file(path, None) for path in command.estimate_from]
         for name in ("workers", "threads"):
             if getattr(command, name) is not None:
@@ -272,6 +281,7 @@ def _run(command: RunCommand) -> int:
             threads=command.threads,
             deadline=deadline,
             estimate_from=[(sweep.specs(), root) for sweep, root in evidence],
+            fill=command.fill,
         )
     except KeyboardInterrupt:
         print("sweep interrupted: rerun the same command to resume", file=sys.stderr)

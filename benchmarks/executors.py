@@ -28,7 +28,9 @@ before it, and every run stops at its first checkpoint after it. The estimate is
 CPU) over the sweep's own runs and those of ``estimate_from`` (an ablation's reference runs,
 kept by another sweep), made when the run is about to start (local) or once, when the sweep
 is submitted (Ray); a run with nothing to estimate from starts. A run that does not fit is
-``deferred``: nothing of it is written, and a later sweep starts it.
+``deferred``: nothing of it is written, and a later sweep starts it. With ``fill`` (a machine
+that keeps its checkpoints, or checkpoints carried on to the next one) every run starts
+while the deadline is ahead, and the time up to it is used whole.
 """
 
 from __future__ import annotations
@@ -106,6 +108,7 @@ def run_sweep(
     threads: int | None = None,
     deadline: datetime.datetime | None = None,
     estimate_from: Sequence[tuple[Sequence[RunSpec], Path]] = (),
+    fill: bool = False,
     echo: Callable[[str], None] = print,
 ) -> list[RunOutcome]:
     """Run ``specs`` under the results root ``root``; one outcome per spec, in finish order.
@@ -127,6 +130,8 @@ def run_sweep(
             first checkpoint after it (module docstring); a naive datetime is local time.
         estimate_from: more runs, as ``(specs, results root)`` pairs, whose directories
             inform the deadline's estimates (read, never run).
+        fill: with a deadline, start every run until it has passed, finishing or not
+            (module docstring).
         echo: where progress lines go.
     """
     if executor not in EXECUTORS:
@@ -137,6 +142,8 @@ def run_sweep(
     check_count("run_sweep", "workers", workers)
     if threads is not None:
         check_count("run_sweep", "threads", threads)
+    if fill and (deadline is None or estimate_from):
+        raise ValueError("fill needs a deadline and no estimate_from (it starts runs unestimated)")
     stop = {"time_limit": check_time_limit(time_limit), "plateau": plateau}  # execute()'s
     if deadline is not None:
         stop["deadline"] = deadline.timestamp()
@@ -161,7 +168,7 @@ def run_sweep(
     def stops_of(runs: list[RunSpec]) -> list[dict]:
         """``execute()``'s stopping arguments for ``runs``, about to start or be submitted,
         from what the run directories show now."""
-        if deadline is None:
+        if deadline is None or fill:
             return [stop] * len(runs)
         needed = seconds_needed(specs, root, estimate_from)
         return [{**stop, "needs_s": needed[specs.index(spec)]} for spec in runs]

@@ -404,6 +404,24 @@ def test_until_starts_only_the_runs_that_fit_before_the_deadline(tmp_path, capsy
         assert progress(results / TASK / "bb-trpl" / f"seed{seed}")[-1]["env_steps"] == 1000
 
 
+def test_fill_starts_the_runs_that_would_not_finish_before_the_deadline(tmp_path, capsys):
+    results = tmp_path / "results"
+    write_finished(results / TASK / "bb-trpl" / "seed0", 10_000.0)  # siblings need 10,000 s
+    argv = ["run", "--methods", "bb-trpl", *TINY, "--seeds", "0", "1", *TINY_BB_TRPL]
+    argv += ["--results", str(results), "--fill"]
+    reference = str(tmp_path / "reference.toml")
+    for bad in (argv, [*argv, "--until", in_an_hour(), "--estimate-from", reference]):
+        with pytest.raises(SystemExit) as exit_info:
+            main(bad)
+        assert exit_info.value.code == 2
+        assert "--fill starts every run before --until's deadline" in capsys.readouterr().err
+    assert main([*argv, "--until", in_an_hour()]) == 0
+    assert "2/2 done (1 skipped), 0 running, 0 failed, 0 interrupted, 0 pending" in (
+        capsys.readouterr().out
+    )
+    assert progress(results / TASK / "bb-trpl" / "seed1")[-1]["env_steps"] == 1000
+
+
 def test_estimate_from_lends_another_sweeps_runs_to_the_deadline(tmp_path, capsys):
     from benchmarks.executors import seconds_needed
 
