@@ -8,7 +8,9 @@
   resolved hyperparameters. Written by the first attempt; a later attempt whose resolved
   config differs fails instead of mixing two configs in one run.
 - ``versions.json``: ``{"attempts": [...]}``, per attempt its start time, package versions,
-  the sweep's git commit and the machine.
+  the sweep's git commit, the machine and ``resumes_from``, the env steps of the checkpoint
+  it starts from (0: from scratch, so the attempts before it left nothing in the run; None:
+  its checkpoint was unreadable and the attempt fails).
 - ``log.txt``: everything the run printed (stdout, stderr, warnings), all attempts.
 - ``error.txt``: the traceback of the last failed attempt (removed when the run finishes).
 - ``done``: written atomically when the run has finished (JSON: time, env steps, wall
@@ -39,6 +41,7 @@ from benchmarks.methods import get_method
 from benchmarks.plateau import Plateau
 from benchmarks.recorder import (
     PROGRESS,
+    Checkpoints,
     ProgressLog,
     RunInterrupted,
     RunPlateaued,
@@ -247,12 +250,17 @@ def _write_config(run_dir: Path, config: dict) -> None:
 def _record_attempt(run_dir: Path, commit: str) -> None:
     path = run_dir / VERSIONS
     record = json.loads(path.read_text()) if path.exists() else {"attempts": []}
+    try:
+        resumes_from = Checkpoints(run_dir).saved_env_steps() or 0
+    except ValueError:  # unreadable: the method's resume raises it for the run
+        resumes_from = None
     record["attempts"].append(
         {
             "started": _now(),
             "versions": provenance.versions(),
             "commit": commit,
             "machine": provenance.machine(),
+            "resumes_from": resumes_from,
         }
     )
     write_text_atomic(path, json.dumps(record, indent=2) + "\n")

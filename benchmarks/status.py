@@ -69,8 +69,9 @@ class RunStatus:
             checkpoint's (0 without one, or with an unreadable one once it is deleted), else
             ``env_steps``.
         checkpoint_error: why a stopped or failed run's checkpoint cannot be read, else "".
-        cpus: the CPUs its attempts ran on (:func:`benchmarks.provenance.cpu`), each once,
-            in order; empty without a readable ``versions.json``.
+        cpus: the CPUs the attempts whose work is in the run ran on, from its last start
+            from scratch (:func:`benchmarks.provenance.cpu`), each once, in order; empty
+            without a readable ``versions.json``.
     """
 
     spec: RunSpec
@@ -138,12 +139,15 @@ def run_status(spec: RunSpec, root: Path) -> RunStatus:
 
 
 def _cpus(versions: Path) -> tuple[str, ...]:
+    """The CPUs of the attempts whose work is in the run: from its last start from scratch
+    (``resumes_from`` 0; records older than that field count every attempt)."""
     try:
         attempts = json.loads(versions.read_text())["attempts"]
         machines = [cpu_of(attempt["machine"]) for attempt in attempts]
-    except (OSError, ValueError, KeyError, TypeError):  # absent, or not the runner's record
+        starts = [i for i, attempt in enumerate(attempts) if attempt.get("resumes_from") == 0]
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):  # not the runner's
         return ()
-    return tuple(dict.fromkeys(machines))
+    return tuple(dict.fromkeys(machines[starts[-1] if starts else 0 :]))
 
 
 def seconds_left(statuses: Sequence[RunStatus], cpu: str | None = None) -> list[float | None]:

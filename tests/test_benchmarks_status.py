@@ -147,6 +147,18 @@ def test_finished_runs_on_the_estimates_cpu_are_preferred(tmp_path):
     (spec(0).run_dir(tmp_path) / "versions.json").write_text("{not json")
     assert run_status(spec(0), tmp_path).cpus == ()
 
+    # only the attempts since the run last started from scratch made what it has
+    def attempts(*resumes_from):
+        machines = (f"Linux 6.1-a, {amd}", f"Linux 6.1-c, {intel}")
+        record = [
+            {"machine": m, "resumes_from": r} for m, r in zip(machines, resumes_from, strict=True)
+        ]
+        (spec(0).run_dir(tmp_path) / "versions.json").write_text(json.dumps({"attempts": record}))
+        return run_status(spec(0), tmp_path).cpus
+
+    assert attempts(0, 0) == (intel,)  # its checkpoint was lost with the first machine
+    assert attempts(0, 50) == (amd, intel)  # resumed from the first machine's checkpoint
+
 
 def test_without_a_finished_sibling_time_left_is_extrapolated_from_the_rates(tmp_path):
     write_progress(spec(0).run_dir(tmp_path), [(0, 0.0), (50, 20.0)])  # 0.4 s per env step

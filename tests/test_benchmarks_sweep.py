@@ -165,7 +165,8 @@ def test_an_interrupted_sweep_resumes_where_it_stopped(tmp_path):
 
     expected = returns(bb_trpl_spec().run_dir(tmp_path / "straight"))
     assert returns(run_dir) == expected  # bit-identical to the uninterrupted run
-    assert len(json.loads((run_dir / "versions.json").read_text())["attempts"]) == 2
+    attempts = json.loads((run_dir / "versions.json").read_text())["attempts"]
+    assert [attempt["resumes_from"] for attempt in attempts] == [0, 1000]
 
     # a finished run whose done marker was deleted resumes at its budget and is done again
     (run_dir / "done").unlink()
