@@ -28,8 +28,9 @@ Without any it is extrapolated linearly from the run's own rate, or, for a pendi
 its started siblings' mean rate, else its family's; with nothing of its kind started it is
 unknown. Given the CPU the estimate is for (``status`` and ``run
 --until`` give this machine's), finished runs made wholly on that CPU (every attempt in their
-``versions.json``) are preferred over the others of their kind: a run's wall clock differs
-by CPU more than by seed. Times of runs made on several machines are taken as they are.
+``versions.json`` since the run last started from scratch) are preferred over the others of
+their kind: a run's wall clock differs by CPU more than by seed. Times of runs made on
+several machines are taken as they are.
 """
 
 from __future__ import annotations
