@@ -17,7 +17,7 @@ The sweep's fields are those of :class:`benchmarks.sweep.Sweep` (given here as f
 value is checked before anything runs: a bad one exits with 2 and a one-line error.
 ``run`` exits with 1 when a run failed, with 130 when the sweep was interrupted (Ctrl-C, or
 SIGTERM as a scheduler sends it: the runs stop, rerun the same command to resume), else 0
-(also when ``--until`` deferred runs that would not finish before it).
+(also when ``--until`` deferred runs: each one's line says why).
 """
 
 from __future__ import annotations

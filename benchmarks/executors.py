@@ -189,7 +189,7 @@ def run_sweep(
             echo(f"IN USE {outcome.spec.name}: {outcome.message} (left to it)")
     deferred = progress.counts["deferred"]
     if deferred:
-        echo(f"{deferred} run(s) deferred: they would not finish before the deadline")
+        echo(f"{deferred} run(s) deferred to a later sweep (each one's line above says why)")
     if not todo:
         progress.line()
     return progress.outcomes

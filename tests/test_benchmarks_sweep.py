@@ -395,7 +395,7 @@ def test_until_starts_only_the_runs_that_fit_before_the_deadline(tmp_path, capsy
     assert ", deadline " in out.splitlines()[0]
     assert f"deferred    {TASK}/bb-trpl/seed1 (0.0 s): needs about 10,000 s, " in out
     assert "1/3 done (1 skipped), 0 running, 0 failed, 0 interrupted, 0 pending, 2 deferred" in out
-    assert "2 run(s) deferred: they would not finish before the deadline" in out
+    assert "2 run(s) deferred to a later sweep (each one's line above says why)" in out
     assert sorted(p.name for p in (results / TASK / "bb-trpl").iterdir()) == ["seed0"]
 
     write_finished(finished, 1.0)  # now they fit, start, and finish well before the deadline
