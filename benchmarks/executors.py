@@ -26,8 +26,9 @@ runs stopped there are gone) a run starts only if its estimated time to its budg
 before it, and every run stops at its first checkpoint after it. The estimate is
 ``python -m benchmarks status``'s (:func:`benchmarks.status.seconds_left`, for this machine's
 CPU) over the sweep's own runs and those of ``estimate_from`` (an ablation's reference runs,
-kept by another sweep), made when the run is about to start (local) or once, when the sweep
-is submitted (Ray); a run with nothing to estimate from starts. A run that does not fit is
+kept by another sweep), made when the run is about to start, on the machine that runs it
+(:class:`Stops`; on Ray inside the task, on its node), so a seed whose siblings finished
+meanwhile is judged by them; a run with nothing to estimate from starts. A run that does not fit is
 ``deferred``: nothing of it is written, and a later sweep starts it. With ``fill`` (a machine
 that keeps its checkpoints, or checkpoints carried on to the next one) every run starts
 while the deadline is ahead, and the time up to it is used whole.
@@ -38,6 +39,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import ctypes.util
+import dataclasses
 import datetime
 import multiprocessing
 import os
@@ -165,19 +167,18 @@ def run_sweep(
         + (f", deadline {deadline.astimezone():%Y-%m-%d %H:%M:%S %Z}" if deadline else "")
     )
 
-    def stops_of(runs: list[RunSpec]) -> list[dict]:
-        """``execute()``'s stopping arguments for ``runs``, about to start or be submitted,
-        from what the run directories show now."""
-        if deadline is None or fill:
-            return [stop] * len(runs)
-        needed = seconds_needed(specs, root, estimate_from)
-        return [{**stop, "needs_s": needed[specs.index(spec)]} for spec in runs]
-
+    estimated = deadline is not None and not fill
+    stops = Stops(
+        stop,
+        tuple(specs) if estimated else (),
+        root,
+        tuple((tuple(runs), Path(where).resolve()) for runs, where in estimate_from),
+    )
     if todo:
         if executor == "local":
-            _run_local(todo, root, workers, commit, stops_of, threads, progress)
+            _run_local(todo, root, workers, commit, stops, threads, progress)
         else:
-            _run_ray(todo, root, workers, ray_address, commit, stops_of, threads, progress)
+            _run_ray(todo, root, workers, ray_address, commit, stops, threads, progress)
     failed = [o for o in progress.outcomes if o.status == "failed"]
     for outcome in failed:
         echo(
@@ -193,6 +194,29 @@ def run_sweep(
     if not todo:
         progress.line()
     return progress.outcomes
+
+
+@dataclasses.dataclass(frozen=True)
+class Stops:
+    """:func:`benchmarks.runner.execute`'s stopping arguments for the runs of one sweep.
+
+    ``stop`` is the same for every run; where ``estimated`` (the sweep's specs) is not empty,
+    :meth:`of` adds the run's estimated seconds to its budget, ``needs_s``, from what the run
+    directories under ``root`` and those of ``evidence`` (``(specs, root)`` pairs) show when it
+    is called: as the run is about to start, on the machine that runs it. Picklable (a Ray
+    task calls it on its node)."""
+
+    stop: dict
+    estimated: tuple[RunSpec, ...] = ()
+    root: Path | None = None
+    evidence: tuple[tuple[tuple[RunSpec, ...], Path], ...] = ()
+
+    def of(self, spec: RunSpec) -> dict:
+        """The stopping arguments for ``spec``, one of ``estimated`` if that is not empty."""
+        if not self.estimated:
+            return self.stop
+        needed = seconds_needed(list(self.estimated), self.root, self.evidence)
+        return {**self.stop, "needs_s": needed[self.estimated.index(spec)]}
 
 
 def seconds_needed(
@@ -273,7 +297,7 @@ def _received(reader) -> RunOutcome | None:
         return None
 
 
-def _run_local(specs, root, workers, commit, stops_of, threads, progress: SweepProgress) -> None:
+def _run_local(specs, root, workers, commit, stops, threads, progress: SweepProgress) -> None:
     context = _context()
     queue = list(specs)
     running: dict = {}  # sentinel -> (process, reader, alive, spec, start)
@@ -286,7 +310,7 @@ def _run_local(specs, root, workers, commit, stops_of, threads, progress: SweepP
                 process = context.Process(
                     target=_child,
                     name=spec.name,
-                    args=(spec, str(root), commit, threads, *stops_of([spec]), writer, watched),
+                    args=(spec, str(root), commit, threads, stops.of(spec), writer, watched),
                 )
                 process.start()
                 writer.close()
@@ -323,11 +347,12 @@ def _run_local(specs, root, workers, commit, stops_of, threads, progress: SweepP
         raise
 
 
-def _ray_execute(spec, root, commit, threads, stop) -> RunOutcome:
-    return execute(spec, Path(root), commit=commit, threads=threads, **stop)
+def _ray_execute(spec, root, commit, threads, stops: Stops) -> RunOutcome:
+    """One run as a Ray task: its estimate is made here, on the node, as it starts."""
+    return execute(spec, Path(root), commit=commit, threads=threads, **stops.of(spec))
 
 
-def _run_ray(specs, root, workers, address, commit, stops_of, threads, progress) -> None:
+def _run_ray(specs, root, workers, address, commit, stops, threads, progress) -> None:
     import ray
 
     if address is None:
@@ -337,8 +362,8 @@ def _run_ray(specs, root, workers, address, commit, stops_of, threads, progress)
     try:
         task = ray.remote(num_cpus=1, max_retries=0)(_ray_execute)
         refs = {
-            task.remote(spec, str(root), commit, threads, stop): (spec, time.monotonic())
-            for spec, stop in zip(specs, stops_of(specs), strict=True)
+            task.remote(spec, str(root), commit, threads, stops): (spec, time.monotonic())
+            for spec in specs
         }
         progress.running = len(refs)  # submitted: Ray decides what runs when
         progress.line()

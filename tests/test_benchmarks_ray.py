@@ -30,7 +30,7 @@ def test_a_tiny_sweep_on_a_local_ray_instance(tmp_path, monkeypatch):
         for seed in (0, 1)
     ]
     lines: list[str] = []
-    estimates = []  # with a deadline, the runs' time estimates are made once, at submission
+    estimates = []  # with a deadline, each task estimates its run on its node, as it starts
     monkeypatch.setattr(
         executors,
         "seconds_needed",
@@ -45,7 +45,7 @@ def test_a_tiny_sweep_on_a_local_ray_instance(tmp_path, monkeypatch):
         if ray.is_initialized():
             ray.shutdown()
     assert sorted(o.status for o in outcomes) == ["done", "done"], [o.message for o in outcomes]
-    assert not ray.is_initialized() and len(estimates) == 1
+    assert not ray.is_initialized() and estimates == []  # none at submission
     for spec in specs:
         assert (spec.run_dir(tmp_path) / "done").exists()
     assert any("2/2 done" in line for line in lines)

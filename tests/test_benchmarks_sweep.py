@@ -423,6 +423,22 @@ def test_fill_starts_the_runs_that_would_not_finish_before_the_deadline(tmp_path
     assert progress(results / TASK / "bb-trpl" / "seed1")[-1]["env_steps"] == 1000
 
 
+def test_a_ray_task_estimates_its_run_as_it_starts_from_the_runs_finished_by_then(tmp_path):
+    from benchmarks.executors import Stops, _ray_execute
+
+    results = tmp_path / "results"
+    specs = [bb_trpl_spec(seed, env_steps=1000) for seed in (0, 1)]
+    in_an_hour = (datetime.datetime.now() + datetime.timedelta(hours=1)).timestamp()
+    stops = Stops({"deadline": in_an_hour}, tuple(specs), results)  # submitted: nothing ran
+    assert stops.of(specs[1]) == {"deadline": in_an_hour, "needs_s": None}
+    write_finished(specs[0].run_dir(results), 10_000.0)  # seed 0 finished, slow, meanwhile
+    assert stops.of(specs[1])["needs_s"] == 10_000.0
+    outcome = _ray_execute(specs[1], str(results), "test-commit", 1, stops)
+    assert outcome.status == "deferred" and "needs about 10,000 s" in outcome.message
+    assert not specs[1].run_dir(results).exists()
+    assert Stops({"deadline": in_an_hour}).of(specs[1]) == {"deadline": in_an_hour}  # fill
+
+
 def test_estimate_from_lends_another_sweeps_runs_to_the_deadline(tmp_path, capsys):
     from benchmarks.executors import seconds_needed
 
