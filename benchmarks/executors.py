@@ -24,14 +24,14 @@ count line (done / running / failed / interrupted / pending).
 With a ``deadline`` (a machine lent until a given time; on a fresh machine the checkpoints of
 runs stopped there are gone) a run starts only if its estimated time to its budget fits
 before it, and every run stops at its first checkpoint after it. The estimate is
-``python -m benchmarks status``'s (:func:`benchmarks.status.seconds_left`, for this machine's
-CPU) over the sweep's own runs and those of ``estimate_from`` (an ablation's reference runs,
-kept by another sweep), made when the run is about to start, on the machine that runs it
+``python -m benchmarks status``'s (:func:`benchmarks.status.seconds_left`) over the sweep's
+own runs and those of ``estimate_from`` (an ablation's reference runs, kept by another
+sweep), made when the run is about to start, on the machine that runs it and for its CPU
 (:class:`Stops`; on Ray inside the task, on its node), so a seed whose siblings finished
-meanwhile is judged by them; a run with nothing to estimate from starts. A run that does not fit is
-``deferred``: nothing of it is written, and a later sweep starts it. With ``fill`` (a machine
-that keeps its checkpoints, or checkpoints carried on to the next one) every run starts
-while the deadline is ahead, and the time up to it is used whole.
+meanwhile is judged by them; a run with nothing to estimate from starts. A run that does
+not fit is ``deferred``: nothing of it is written, and a later sweep starts it. With
+``fill`` (a machine that keeps its checkpoints, or checkpoints carried on to the next one)
+every run starts while the deadline is ahead, and the time up to it is used whole.
 """
 
 from __future__ import annotations
