@@ -13,7 +13,8 @@ from tiny import TINY_MODEL, tiny
 
 from et_agent.checkpoint import CheckpointError, load_checkpoint
 from et_agent.cli import train_main
-from et_agent.train import TrainingDiverged, train
+from et_agent.config import ConfigError
+from et_agent.train import TrainingDiverged, build, train
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
 
@@ -134,3 +135,9 @@ def test_budget_below_the_seed_phase_is_rejected(tmp_path):
 def test_ablations_train(tmp_path, overrides):
     summary = train(tiny(env_steps=200 * 16, **overrides), tmp_path, progress=False)
     assert summary["finished"] and np.isfinite(summary["final"]["eval_return"])
+
+
+def test_build_refuses_a_state_reward_head_without_the_tasks_state_return():
+    config = tiny(model=dataclasses.replace(TINY_MODEL, return_head="state-reward"))
+    with pytest.raises(ConfigError, match="does not know.*python -m benchmarks run"):
+        build(config)

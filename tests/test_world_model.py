@@ -275,3 +275,101 @@ def test_config_rejects_bad_values(kwargs, pattern):
 def test_model_rejects_bad_dims():
     with pytest.raises(ValueError, match="episode_length must be a positive int"):
         WorldModel(2, 0, 10, 12)
+
+
+# -- the "state-reward" return head -------------------------------------------------------
+
+
+def final_distance_return(context: torch.Tensor, desired, states: torch.Tensor) -> torch.Tensor:
+    """A reacher-like final reward on the states: ``-50 |e_{T-1}[:2] - c[:2]|``."""
+    return -50 * torch.linalg.vector_norm(states[:, -2, :2] - context[:, :2], dim=-1)
+
+
+def distance_dataset(n: int, seed: int) -> ModelBatch:
+    """Episodes whose states are a pointwise function of ``tau`` and whose return is
+    :func:`final_distance_return` of them plus a small smooth residual."""
+    data = synthetic_dataset(n=n, seed=seed)
+    residual = data.desired.pow(2).mean((1, 2))
+    returns = final_distance_return(data.context, data.desired, data.states) + residual
+    assert residual.std() < 0.1 * returns.std()
+    return data._replace(returns=returns)
+
+
+def state_reward_model(**kw) -> WorldModel:
+    return WorldModel(
+        3, 20, 4, 5, replace(SMALL, return_head="state-reward", **kw), final_distance_return
+    )
+
+
+def test_state_reward_head_predicts_held_out_returns_the_learned_head_cannot():
+    train, held_out = distance_dataset(32, seed=0), distance_dataset(256, seed=1)
+    errors = {}
+    for name, build in (("learned", small_model), ("state-reward", state_reward_model)):
+        torch.manual_seed(0)
+        model = build(max_grad_norm=10.0)
+        model.fit_normalisers(*train)
+        optimizer = torch.optim.Adam(model.parameters(), lr=3e-3)
+        for _ in range(300):
+            fit_step(model, optimizer, train)
+        model.eval()
+        predicted = model.predict_return(held_out.context, held_out.desired)
+        errors[name] = (predicted - held_out.returns).abs().mean().item()
+    assert errors["state-reward"] < 0.5 * errors["learned"], errors
+
+
+def test_state_reward_head_trains_the_residual_and_adds_the_state_return():
+    data = distance_dataset(32, seed=0)
+    model = state_reward_model()
+    model.fit_normalisers(*data)
+    residual = data.returns - final_distance_return(data.context, data.desired, data.states)
+    torch.testing.assert_close(model.residual_norm.mean, residual.mean())
+    # the return head's output is read as the residual: zero it, and R_hat is the function of
+    # the predicted states plus the residual's mean
+    nn.init.zeros_(model.return_over_tokens.weight)
+    nn.init.zeros_(model.return_over_tokens.bias)
+    model.eval()
+    states = model.state_norm.inverse(model(data.context, data.desired).states)
+    expected = final_distance_return(data.context, data.desired, states) + residual.mean()
+    predicted = model.predict_return(data.context, data.desired)
+    torch.testing.assert_close(predicted, expected)
+    torch.testing.assert_close(
+        model.predict_return(data.context, data.desired, normalised=True),
+        model.return_norm(expected),
+    )
+    torch.testing.assert_close(
+        model(data.context, data.desired).returns, model.return_norm(expected)
+    )
+
+
+def test_state_reward_gradient_reaches_the_trajectory_through_the_predicted_states():
+    data = distance_dataset(8, seed=0)
+    gradients = {}
+    for name, model in (("learned", small_model()), ("state-reward", state_reward_model())):
+        model.fit_normalisers(*data)
+        nn.init.zeros_(model.return_over_tokens.weight)  # no path through the return head
+        model.requires_grad_(False)
+        desired = data.desired.clone().requires_grad_(True)
+        model.predict_return(data.context, desired).sum().backward()
+        gradients[name] = desired.grad.abs().sum()
+    assert gradients["learned"] == 0
+    assert gradients["state-reward"] > 0
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "pattern"),
+    [
+        ({"predict_states": False}, "predict_states=True"),
+        ({"architecture": "mlp-trajectory"}, 'architecture="transformer"'),
+        ({"return_head": "states"}, "return_head must be one of"),
+    ],
+)
+def test_config_refuses_a_state_reward_head_without_predicted_states(kwargs, pattern):
+    with pytest.raises(ValueError, match=pattern):
+        WorldModelConfig(**{"return_head": "state-reward", **kwargs})
+
+
+def test_model_needs_a_state_return_exactly_with_the_state_reward_head():
+    with pytest.raises(ValueError, match="state_return function is needed.*not given"):
+        WorldModel(3, 20, 4, 5, replace(SMALL, return_head="state-reward"))
+    with pytest.raises(ValueError, match="state_return function is needed.*given"):
+        WorldModel(3, 20, 4, 5, SMALL, final_distance_return)

@@ -30,7 +30,11 @@ Set by the harness: ``seed``, ``env_steps``, ``eval_episodes``, ``eval_every`` (
 (``--set 'et.model={d_model=32, n_blocks=1}'``). ``--set et.mp=prodmp`` trains and evaluates on
 the ProDMP variant of the episodic id (checked as every episodic method's:
 :mod:`benchmarks.methods.episodic_env`); the resolved config records ``mp``, ``imagination``
-(``--set 'et.imagination={mean_weight=0.5}'``) and ``n_policy_updates`` only when they are set.
+(``--set 'et.imagination={mean_weight=0.5}'``) and ``n_policy_updates`` only when they are set,
+and ``model.return_head`` only when it is not the paper's ``"learned"``.
+``--set 'et.model={return_head="state-reward"}'`` gives the world model the task's return as a
+function of its predicted states (:mod:`benchmarks.methods.state_returns`; refused on a task
+without one).
 """
 
 from __future__ import annotations
@@ -46,6 +50,7 @@ import torch
 from benchmarks.evaluation import Evaluator
 from benchmarks.methods import agent_file
 from benchmarks.methods.episodic_env import env_options
+from benchmarks.methods.state_returns import state_return
 from benchmarks.recorder import Recorder
 from benchmarks.spec import Method, Run, RunSpec, checked_overrides
 from benchmarks.tasks import get_task
@@ -77,7 +82,15 @@ def config(spec: RunSpec, preset_name: et_config.Preset = "default") -> et_confi
     )
     run_config = et_config.with_overrides(preset, {**harness, **overrides})
     budget(run_config, task.episode_length)  # a budget too small is refused before any run
+    _state_return(run_config, task.name)  # so is a state-reward head on a task without one
     return run_config
+
+
+def _state_return(run_config: et_config.TrainConfig, task: str):
+    """The task's state-return function if the model's return head reads one, else None."""
+    if run_config.model.return_head == "state-reward":
+        return state_return(task)
+    return None
 
 
 #: ``TrainConfig`` fields added after runs were made with the harness: recorded in the
@@ -91,6 +104,8 @@ def resolve(spec: RunSpec, preset_name: et_config.Preset = "default") -> dict[st
     for name in _RECORDED_WHEN_SET:
         if name not in overrides:
             del resolved[name]
+    if resolved["model"]["return_head"] == "learned":  # as before the field existed
+        del resolved["model"]["return_head"]
     return resolved
 
 
@@ -98,7 +113,7 @@ def run(run: Run, preset_name: et_config.Preset = "default") -> None:
     spec = run.spec
     run_config = config(spec, preset_name)
     torch.set_num_threads(run_config.threads)
-    loop, n_iterations = build(run_config)
+    loop, n_iterations = build(run_config, _state_return(run_config, run.task.name))
     recording: list[EpisodeRecorder] = []
 
     def record(env):

@@ -39,6 +39,7 @@ from et_agent.movement import torch_primitive
 from et_agent.policy import EMAPolicy, GaussianPolicy, NumpyPolicy
 from et_agent.world_model import (
     ModelBatch,
+    StateReturn,
     build_world_model,
     evaluating,
     fit_step,
@@ -58,9 +59,18 @@ class EpisodeTransformer:
         env: the episodic env it will act in (shapes, movement primitive ``env.unwrapped.mp``,
             ProMP or ProDMP, and recorded-state size).
         capacity: most episodes the buffer holds (the run's budget in episodes).
+        state_return: the task's return as a function of the recorded states, for
+            ``config.model.return_head == "state-reward"``
+            (:data:`et_agent.world_model.StateReturn`); ``None`` otherwise.
     """
 
-    def __init__(self, config: TrainConfig, env: gymnasium.Env, capacity: int) -> None:
+    def __init__(
+        self,
+        config: TrainConfig,
+        env: gymnasium.Env,
+        capacity: int,
+        state_return: StateReturn | None = None,
+    ) -> None:
         self.config = config
         self.device = device = resolve_device(config.device)
         torch.manual_seed(config.seed)
@@ -79,6 +89,7 @@ class EpisodeTransformer:
             weight_dim,
             episodic.state_dim,
             config.model,
+            state_return,
         ).to(device)
         self.policy_optimizer = torch.optim.Adam(self.policy.parameters(), lr=config.policy_lr)
         if config.model_weight_decay > 0:

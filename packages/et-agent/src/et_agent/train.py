@@ -52,6 +52,7 @@ from et_agent.plots import plot_learning_curve
 from et_agent.policy import NumpyPolicy
 from et_agent.run_folder import RunInUse, locked, write_text_atomic
 from et_agent.scalar_log import WandbOptions, open_sinks
+from et_agent.world_model import StateReturn
 from et_envs.evaluation import evaluate_episodic, evaluation_contexts
 
 __all__ = ["RunInUse", "TrainingDiverged", "budget", "build", "train"]
@@ -76,12 +77,27 @@ def budget(config: TrainConfig, episode_length: int) -> tuple[int, int]:
     return episodes, iterations_of(config, episodes)
 
 
-def build(config: TrainConfig) -> tuple[Loop, int]:
-    """The agent and collector of a fresh run of ``config`` in a loop, and its iteration count."""
+def build(config: TrainConfig, state_return: StateReturn | None = None) -> tuple[Loop, int]:
+    """The agent and collector of a fresh run of ``config`` in a loop, and its iteration count.
+
+    ``state_return``: the task's return on the recorded states, which
+    ``model.return_head="state-reward"`` needs (:class:`~et_agent.agent.EpisodeTransformer`).
+
+    Raises:
+        ConfigError: the budget does not exceed the seed phase, or ``"state-reward"`` is asked
+            for without a ``state_return`` (this package does not know the tasks' rewards).
+    """
+    if config.model.return_head == "state-reward" and state_return is None:
+        raise ConfigError(
+            'model.return_head="state-reward" needs the task\'s return as a function of the '
+            "recorded states, which this package does not know: train it with the harness "
+            "(python -m benchmarks run --methods et), whose benchmarks.methods.state_returns "
+            "has it for the suite's tasks, or pass state_return to et_agent.train.build"
+        )
     env = gymnasium.make(config.task, mp=config.mp)
     episodes, iterations = budget(config, env.unwrapped.mp.T)
     collector = Collector(env, seed=config.seed)
-    agent = EpisodeTransformer(config, env, capacity=episodes)
+    agent = EpisodeTransformer(config, env, capacity=episodes, state_return=state_return)
     return Loop(agent, collector), iterations
 
 

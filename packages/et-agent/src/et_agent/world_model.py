@@ -18,6 +18,16 @@ non-autoregressive post-LN transformer (no causal mask). Two heads read its outp
 - state head (optional, ``predict_states``): a two-layer MLP on each trajectory token that
   predicts its ``k`` steps of ``e``, unpatched back to ``(B, T, d_e)``.
 
+Return head ``"state-reward"`` (``WorldModelConfig.return_head``; not in the paper): the caller
+gives the model the task's return as a differentiable function of the recorded states,
+``state_return(c, tau, e) -> (B,)`` in return units (:data:`StateReturn`; for the tasks of
+``et_envs``, ``benchmarks.methods.state_returns`` builds it from the suite's reward
+definitions: this package knows nothing of the tasks). The return head then learns only the
+residual ``R - state_return(c, tau, e)`` of the recorded episodes (what the function leaves
+out, e.g. the action costs), and the predicted return is
+``R_hat = state_return(c, tau, e_hat) + residual_hat``: the policy's gradient reaches the
+trajectory through the predicted states, where the learned head alone often has little.
+
 Units: the model works in normalised units. :class:`Normaliser` buffers, fitted once from data
 with :meth:`WorldModel.fit_normalisers`, standardise ``c``, ``tau``, ``e`` and ``R`` per feature,
 so losses are comparable across tasks. :meth:`WorldModel.forward` takes raw inputs and returns
@@ -30,7 +40,7 @@ from __future__ import annotations
 import contextlib
 import math
 import typing
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Literal, NamedTuple
 
@@ -43,6 +53,15 @@ from et_agent.modules import ACTIVATIONS, Activation, Normaliser, mlp
 #: World-model architectures (``WorldModelConfig.architecture``).
 Architecture = Literal["transformer", "mlp-weights", "mlp-trajectory"]
 ARCHITECTURES: tuple[str, ...] = typing.get_args(Architecture)
+
+#: What the return head predicts (``WorldModelConfig.return_head``; see the module docstring).
+ReturnHead = Literal["learned", "state-reward"]
+RETURN_HEADS: tuple[str, ...] = typing.get_args(ReturnHead)
+
+#: ``state_return(context (B, d_c), desired (B, T, d_s), states (B, T, d_e)) -> (B,)``: the
+#: part of the episode return that is a differentiable function of the recorded states, in
+#: return units (raw, unnormalised inputs).
+StateReturn = Callable[[Tensor, Tensor, Tensor], Tensor]
 
 
 @dataclass(frozen=True)
@@ -72,6 +91,10 @@ class WorldModelConfig:
         mlp_hidden: hidden widths of the MLP architectures.
         ensemble_size: ``K`` independently initialised models trained on the same batches;
             the policy is trained on their mean prediction (:class:`WorldModelEnsemble`).
+        return_head: ``"learned"`` (the paper: the head predicts ``R``) or ``"state-reward"``
+            (the head predicts the residual of a caller's :data:`StateReturn` on the predicted
+            states; module docstring). ``"state-reward"`` needs the transformer with its
+            state head.
     """
 
     d_model: int = 128
@@ -87,12 +110,26 @@ class WorldModelConfig:
     architecture: Architecture = "transformer"
     mlp_hidden: tuple[int, ...] = (256, 256)
     ensemble_size: int = 1
+    return_head: ReturnHead = "learned"
 
     def __post_init__(self) -> None:
         if self.architecture not in ARCHITECTURES:
             raise ValueError(
                 f"WorldModelConfig.architecture must be one of {ARCHITECTURES}, "
                 f"got {self.architecture!r}"
+            )
+        if self.return_head not in RETURN_HEADS:
+            raise ValueError(
+                f"WorldModelConfig.return_head must be one of {RETURN_HEADS}, "
+                f"got {self.return_head!r}"
+            )
+        if self.return_head == "state-reward" and not (
+            self.architecture == "transformer" and self.predict_states
+        ):
+            raise ValueError(
+                'WorldModelConfig.return_head="state-reward" reads the predicted states: it '
+                'needs architecture="transformer" and predict_states=True, got '
+                f"architecture={self.architecture!r}, predict_states={self.predict_states!r}"
             )
         if any(isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in self.mlp_hidden):
             raise ValueError(
@@ -228,6 +265,8 @@ class WorldModel(nn.Module):
         desired_dim: ``d_s = 2 * dof``.
         state_dim: ``d_e``, recorded environment state features per step.
         config: hyperparameters; ``None`` means ``WorldModelConfig()``.
+        state_return: the task's return on the states, required with
+            ``config.return_head == "state-reward"`` and refused otherwise.
     """
 
     def __init__(
@@ -237,6 +276,7 @@ class WorldModel(nn.Module):
         desired_dim: int,
         state_dim: int,
         config: WorldModelConfig | None = None,
+        state_return: StateReturn | None = None,
     ) -> None:
         super().__init__()
         for name, value in (
@@ -248,7 +288,14 @@ class WorldModel(nn.Module):
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"WorldModel: {name} must be a positive int, got {value!r}")
         config = WorldModelConfig() if config is None else config
+        if (config.return_head == "state-reward") != (state_return is not None):
+            raise ValueError(
+                "WorldModel: a state_return function is needed exactly when "
+                f'config.return_head == "state-reward" (return_head={config.return_head!r}, '
+                f"state_return {'given' if state_return is not None else 'not given'})"
+            )
         self.config = config
+        self.state_return = state_return
         self.context_dim = context_dim
         self.episode_length = episode_length
         self.desired_dim = desired_dim
@@ -270,6 +317,8 @@ class WorldModel(nn.Module):
         if config.predict_states:
             self.state_norm = Normaliser((state_dim,))
             self.state_head = mlp(d, (d,), k * state_dim, config.activation)
+        if state_return is not None:
+            self.residual_norm = Normaliser(())
 
     # -- input checks ---------------------------------------------------------------------
 
@@ -321,9 +370,18 @@ class WorldModel(nn.Module):
         self.return_norm.fit(returns)
         if self.config.predict_states:
             self.state_norm.fit(states)
+        if self.state_return is not None:
+            self.residual_norm.fit(self._residual(context, desired, states, returns))
+
+    def _residual(
+        self, context: Tensor, desired: Tensor, states: Tensor, returns: Tensor
+    ) -> Tensor:
+        """``R - state_return(c, tau, e)`` ``(B,)`` of recorded episodes, in return units."""
+        return returns - self.state_return(context, desired, states)
 
     def _predict(self, context: Tensor, desired: Tensor, with_states: bool) -> WorldModelOutput:
-        """Unchecked forward pass; see :meth:`forward`."""
+        """Unchecked forward pass; see :meth:`forward`. With the ``"state-reward"`` head the
+        returns are the normalised residual (:meth:`_full_return` turns them into ``R_hat``)."""
         tokens = patch_time(self.desired_norm(desired), self.config.time_patch)
         x = self.input_norm(self.desired_proj(tokens) + self.pos_embedding)
         x = torch.cat([self.context_proj(self.context_norm(context)).unsqueeze(1), x], dim=1)
@@ -338,25 +396,39 @@ class WorldModel(nn.Module):
             returns, unpatch_time(patched, self.config.time_patch, self.episode_length)
         )
 
+    def _full_return(self, context: Tensor, desired: Tensor, out: WorldModelOutput) -> Tensor:
+        """``R_hat`` ``(B,)`` in return units from an output of :meth:`_predict`."""
+        if self.state_return is None:
+            return self.return_norm.inverse(out.returns)
+        states = self.state_norm.inverse(out.states)
+        return self.state_return(context, desired, states) + self.residual_norm.inverse(out.returns)
+
     def forward(self, context: Tensor, desired: Tensor) -> WorldModelOutput:
         """Predict from raw ``context`` ``(B, d_c)`` and ``desired`` ``(B, T, d_s)``.
 
-        Returns normalised predictions: ``returns`` ``(B,)`` and ``states`` ``(B, T, d_e)``
-        (``None`` without a state head).
+        Returns normalised predictions: ``returns`` ``(B,)`` (``R_hat``, also with the
+        ``"state-reward"`` head) and ``states`` ``(B, T, d_e)`` (``None`` without a state head).
         """
         self._check_batch(context, desired, None, None)
-        return self._predict(context, desired, self.config.predict_states)
+        out = self._predict(context, desired, self.config.predict_states)
+        if self.state_return is None:
+            return out
+        return WorldModelOutput(
+            self.return_norm(self._full_return(context, desired, out)), out.states
+        )
 
     def predict_return(self, context: Tensor, desired: Tensor, normalised: bool = False) -> Tensor:
         """``R_hat`` ``(B,)`` in return units (``normalised=True``: in the model's normalised
         units, as the policy update uses it); differentiable w.r.t. ``context`` and ``desired``.
 
-        Skips the state head. For the policy update, ``self.requires_grad_(False)`` avoids
-        computing the (unused) parameter gradients.
+        Skips the state head unless the ``"state-reward"`` head reads it. For the policy
+        update, ``self.requires_grad_(False)`` avoids computing the (unused) parameter
+        gradients.
         """
         self._check_batch(context, desired, None, None)
-        returns = self._predict(context, desired, False).returns
-        return returns if normalised else self.return_norm.inverse(returns)
+        out = self._predict(context, desired, self.state_return is not None)
+        returns = self._full_return(context, desired, out)
+        return self.return_norm(returns) if normalised else returns
 
     def loss(self, batch: ModelBatch) -> ModelLoss:
         """Model loss of Eq. 4 in normalised units, smooth L1 with ``beta = 1``.
@@ -364,7 +436,8 @@ class WorldModel(nn.Module):
         Reduction: the return term is the mean over the batch; the state term is the mean over
         batch, time steps and state features (so it is on the return term's scale whatever
         ``T`` is; see ``WorldModelConfig.state_loss_weight``). ``batch.states`` is ignored
-        without a state head.
+        without a state head. With the ``"state-reward"`` head the return term's target is
+        the normalised residual ``R - state_return(c, tau, e)`` of the recorded states.
         """
         with_states = self.config.predict_states
         if with_states and batch.states is None:
@@ -372,7 +445,12 @@ class WorldModel(nn.Module):
         states = batch.states if with_states else None
         self._check_batch(batch.context, batch.desired, states, batch.returns)
         out = self._predict(batch.context, batch.desired, with_states)
-        return_loss = F.smooth_l1_loss(out.returns, self.return_norm(batch.returns))
+        if self.state_return is None:
+            target = self.return_norm(batch.returns)
+        else:
+            residual = self._residual(batch.context, batch.desired, states, batch.returns)
+            target = self.residual_norm(residual)
+        return_loss = F.smooth_l1_loss(out.returns, target)
         if not with_states:
             return ModelLoss(return_loss, return_loss, torch.zeros_like(return_loss))
         state_loss = F.smooth_l1_loss(out.states, self.state_norm(states))
@@ -493,16 +571,19 @@ def build_world_model(
     weight_dim: int,
     state_dim: int,
     config: WorldModelConfig,
+    state_return: StateReturn | None = None,
 ) -> nn.Module:
     """The world model ``config`` asks for: a :class:`WorldModel`, an :class:`MLPReturnModel`
     (input ``tau`` ``(B, T, desired_dim)`` or ``w`` ``(B, weight_dim)``), or for
     ``ensemble_size > 1`` a :class:`WorldModelEnsemble` of them. With ``ensemble_size = 1``
     the model itself is returned (not a one-member ensemble), so its parameters and state
-    dict are those of a plain model."""
+    dict are those of a plain model. ``state_return``: see :class:`WorldModel`."""
 
     def member() -> nn.Module:
         if config.architecture == "transformer":
-            return WorldModel(context_dim, episode_length, desired_dim, state_dim, config)
+            return WorldModel(
+                context_dim, episode_length, desired_dim, state_dim, config, state_return
+            )
         if config.architecture == "mlp-trajectory":
             return MLPReturnModel(context_dim, (episode_length, desired_dim), config)
         return MLPReturnModel(context_dim, (weight_dim,), config)
