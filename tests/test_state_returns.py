@@ -3,7 +3,6 @@ return less exactly the terms it leaves out; the harness's ``et`` trains with it
 
 from __future__ import annotations
 
-import dataclasses
 import json
 
 import gymnasium
@@ -15,8 +14,9 @@ from tiny import reacher_run
 from benchmarks.executors import run_sweep
 from benchmarks.methods import get_method
 from benchmarks.methods.state_returns import STATE_RETURNS, state_return
-from benchmarks.tasks import get_task
-from et_envs.tasks import hopper_jump, reacher5d
+from benchmarks.tasks import TASKS, get_task
+from et_envs.tasks import box_push, hopper_jump, reacher5d
+from et_envs.tasks.hopper_jump import hopper_jump_reward_terms
 
 
 def action_costs(info) -> float:
@@ -30,7 +30,23 @@ def left_out(task: str, info) -> float:
     if task == "Reacher5d-dense":
         tip_to_goal = info["initial_state"][reacher5d.TIP] - info["context"]
         return -float(np.linalg.norm(tip_to_goal)) - action_costs(info)
+    if task.startswith("BoxPush"):
+        params = box_push.BoxPushRewardParams()
+        weight = (
+            params.dense_energy_weight if task == "BoxPush-dense" else params.sparse_energy_weight
+        )
+        return -weight * params.action_scale**2 * action_costs(info)
     params = hopper_jump.HopperJumpRewardParams()
+    if task == "HopperJump-markov":
+        _, healthy_weight = params.variant_weights("markov")
+        healthy = hopper_jump_reward_terms(
+            np.vstack([info["initial_state"], info["states"]]),
+            info["actions"],
+            np.array([info["context"][3], 0.0, 0.0]),
+            np.zeros(len(info["actions"]), bool),
+            "markov",
+        )["healthy"]
+        return -params.ctrl_cost_weight * action_costs(info) + healthy_weight * healthy.sum()
     _, healthy_weight = params.variant_weights("nonmarkov")
     contact = info["contact_dist"]
     contact_term = params.missing_contact_dist if contact < 0 else contact
@@ -41,6 +57,7 @@ def left_out(task: str, info) -> float:
     )
 
 
+@pytest.mark.filterwarnings("ignore:.*Box observation space maximum and minimum:UserWarning")
 @pytest.mark.parametrize("task", sorted(STATE_RETURNS))
 def test_state_return_is_the_return_less_the_terms_it_leaves_out(task):
     env = gymnasium.make(get_task(task).episodic_id)
@@ -65,13 +82,10 @@ def test_state_return_is_the_return_less_the_terms_it_leaves_out(task):
     env.close()
 
 
-def test_a_task_without_a_state_return_is_refused_by_name():
-    with pytest.raises(ValueError, match=r"not available on 'BoxPush-dense'.*HopperJump-nonmarkov"):
-        state_return("BoxPush-dense")
-    spec = reacher_run("et", 1200, 400, (("model", {"return_head": "state-reward"}),))
-    spec = dataclasses.replace(spec, task="BoxPush-dense", env_steps=100_000)
-    with pytest.raises(ValueError, match="not available on 'BoxPush-dense'"):
-        get_method("et").resolve(spec)  # before any run starts
+def test_every_task_of_the_suite_has_a_state_return_and_another_name_is_refused():
+    assert sorted(STATE_RETURNS) == sorted(TASKS)
+    with pytest.raises(ValueError, match=r"not available on 'Reacher7d'.*HopperJump-nonmarkov"):
+        state_return("Reacher7d")
 
 
 TINY_STATE_REWARD = (
