@@ -141,3 +141,16 @@ def test_build_refuses_a_state_reward_head_without_the_tasks_state_return():
     config = tiny(model=dataclasses.replace(TINY_MODEL, return_head="state-reward"))
     with pytest.raises(ConfigError, match="does not know.*python -m benchmarks run"):
         build(config)
+
+
+def test_train_takes_the_state_return_a_state_reward_head_needs(tmp_path):
+    seen = []
+
+    def final_tip_distance(context, desired, states):  # the reacher's final distance term
+        seen.append(states.shape)
+        return -200 * torch.linalg.vector_norm(states[:, -2, 10:12] - context, dim=-1)
+
+    config = tiny(model=dataclasses.replace(TINY_MODEL, return_head="state-reward"))
+    summary = train(config, tmp_path, progress=False, state_return=final_tip_distance)
+    assert summary["env_steps"] == config.env_steps
+    assert seen and all(shape[1:] == (200, 12) for shape in seen)

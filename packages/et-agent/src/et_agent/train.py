@@ -92,7 +92,7 @@ def build(config: TrainConfig, state_return: StateReturn | None = None) -> tuple
             'model.return_head="state-reward" needs the task\'s return as a function of the '
             "recorded states, which this package does not know: train it with the harness "
             "(python -m benchmarks run --methods et), whose benchmarks.methods.state_returns "
-            "has it for the suite's tasks, or pass state_return to et_agent.train.build"
+            "has it for the suite's tasks, or pass state_return to et_agent.train.train"
         )
     env = gymnasium.make(config.task, mp=config.mp)
     episodes, iterations = budget(config, env.unwrapped.mp.T)
@@ -204,6 +204,7 @@ def train(
     stop_after: int | None = None,
     progress: bool = True,
     wandb: WandbOptions | None = None,
+    state_return: StateReturn | None = None,
 ) -> dict[str, Any]:
     """Train the Episode Transformer; returns the summary (also written to ``summary.json``).
 
@@ -215,6 +216,9 @@ def train(
         stop_after: return (with a checkpoint) after this many iterations in this call.
         progress: show a progress bar.
         wandb: also log to Weights & Biases (:mod:`et_agent.scalar_log`); ``None``: not.
+        state_return: the task's return on the recorded states, for
+            ``config.model.return_head == "state-reward"`` (see :func:`build`); pass the same
+            function again when resuming.
 
     Raises:
         TrainingDiverged: a loss became NaN/inf; the last good checkpoint stays in ``out_dir``.
@@ -226,7 +230,8 @@ def train(
     """
     out_dir = Path(out_dir)
     torch.set_num_threads(config.threads)
-    loop, n_iterations = build(config)  # a refused budget leaves no out_dir behind
+    # a refused budget (or a missing state_return) leaves no out_dir behind
+    loop, n_iterations = build(config, state_return)
     out_dir.mkdir(parents=True, exist_ok=True)
     with locked(out_dir):
         return _train_locked(
