@@ -13,8 +13,9 @@ from tiny import reacher_run
 
 from benchmarks.executors import run_sweep
 from benchmarks.methods import get_method
-from benchmarks.methods.state_returns import STATE_RETURNS, state_return
+from benchmarks.methods.state_returns import STATE_RETURN_TERMS, state_return
 from benchmarks.tasks import TASKS, get_task
+from benchmarks.tools.state_return_terms import term_table
 from et_envs.tasks import box_push, hopper_jump, reacher5d
 from et_envs.tasks.hopper_jump import hopper_jump_reward_terms
 
@@ -58,7 +59,7 @@ def left_out(task: str, info) -> float:
 
 
 @pytest.mark.filterwarnings("ignore:.*Box observation space maximum and minimum:UserWarning")
-@pytest.mark.parametrize("task", sorted(STATE_RETURNS))
+@pytest.mark.parametrize("task", sorted(STATE_RETURN_TERMS))
 def test_state_return_is_the_return_less_the_terms_it_leaves_out(task):
     env = gymnasium.make(get_task(task).episodic_id)
     env.reset(seed=3)
@@ -83,7 +84,7 @@ def test_state_return_is_the_return_less_the_terms_it_leaves_out(task):
 
 
 def test_every_task_of_the_suite_has_a_state_return_and_another_name_is_refused():
-    assert sorted(STATE_RETURNS) == sorted(TASKS)
+    assert sorted(STATE_RETURN_TERMS) == sorted(TASKS)
     with pytest.raises(ValueError, match=r"not available on 'Reacher7d'.*HopperJump-nonmarkov"):
         state_return("Reacher7d")
 
@@ -113,8 +114,23 @@ def test_the_harness_trains_et_with_a_state_reward_head(tmp_path):
     spec = reacher_run("et", 1200, 400, TINY_STATE_REWARD)
     outcomes = run_sweep([spec], tmp_path, workers=1, echo=lambda s: None)
     assert [o.status for o in outcomes] == ["done"], outcomes[0].message
-    config = json.loads((spec.run_dir(tmp_path) / "config.json").read_text())
+    run_dir = spec.run_dir(tmp_path)
+    config = json.loads((run_dir / "config.json").read_text())
     assert config["method"]["model"]["return_head"] == "state-reward"
+    # the term-by-term diagnosis of its model reads the checkpoint
+    lines = term_table(run_dir, episodes=4)
+    rows = {line.split(" | ")[0].lstrip("| "): line for line in lines if line.startswith("| ")}
+    assert {"final_distance", "final_velocity", "state return", "R_hat against R"} <= set(rows)
+    assert "the newest 4 of 6 episodes" in lines[0]
     # without it the resolved config is what it was before the option existed (old runs resume)
     plain = reacher_run("et", 1200, 400, (("n_seed", 4),))
     assert "return_head" not in get_method("et").resolve(plain)["model"]
+
+
+@pytest.mark.slow
+@pytest.mark.usefixtures("no_git")
+def test_the_term_tool_refuses_a_run_without_a_state_reward_head(tmp_path):
+    spec = reacher_run("et", 1200, 400, tuple(p for p in TINY_STATE_REWARD if p[0] != "model"))
+    assert run_sweep([spec], tmp_path, workers=1, echo=lambda s: None)[0].status == "done"
+    with pytest.raises(ValueError, match='return head is .learned., not "state-reward"'):
+        term_table(spec.run_dir(tmp_path), episodes=4)

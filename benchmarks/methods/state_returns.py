@@ -22,9 +22,11 @@ learns as a residual:
   taken at ``|p·q| <= 1 - 1e-7`` so that its gradient stays finite (the env's value differs
   only within 1e-3 rad of the goal rotation).
 
-The env's default reward constants are used (the harness makes its envs with them).
-``tests/test_state_returns.py`` checks on real episodes that return minus function is exactly
-the left-out terms.
+Each task's function is the sum of named terms (:data:`STATE_RETURN_TERMS`: ``terms(context,
+states) -> {name: (B,)}``), so that a tool can say which term a model gets wrong
+(``python -m benchmarks.tools.state_return_terms``). The env's default reward constants are used
+(the harness makes its envs with them). ``tests/test_state_returns.py`` checks on real episodes
+that return minus function is exactly the left-out terms.
 """
 
 from __future__ import annotations
@@ -40,55 +42,13 @@ from et_envs.tasks import box_push, hopper_jump, reacher5d
 #: Largest ``|p·q|`` the rotation distance is taken at (``arccos`` has an infinite slope at 1).
 _MAX_COSINE = 1.0 - 1e-7
 
+#: ``terms(context (B, d_c), states (B, T, d_e)) -> {name: (B,)}``, in return units.
+Terms = Callable[[Tensor, Tensor], dict[str, Tensor]]
+
 
 def _distance(offset: Tensor) -> Tensor:
     """Euclidean norm over the last axis; its gradient at 0 is 0, not NaN."""
     return torch.linalg.vector_norm(offset, dim=-1)
-
-
-def reacher5d_sparse(context: Tensor, desired: Tensor, states: Tensor) -> Tensor:
-    """Reacher5d-sparse's final terms (context: goal xy)."""
-    params = reacher5d.Reacher5dRewardParams()
-    before_last = states[:, -2]  # e_{T-1}
-    distance = _distance(before_last[:, reacher5d.TIP] - context)
-    velocity = before_last[:, reacher5d.QD]
-    return -(
-        params.final_distance_weight * distance
-        + params.final_velocity_weight * (velocity * velocity).sum(-1)
-    )
-
-
-def reacher5d_dense(context: Tensor, desired: Tensor, states: Tensor) -> Tensor:
-    """Reacher5d-dense's distance terms of steps 2 .. T (context: goal xy)."""
-    tips = states[:, :-1, reacher5d.TIP]  # e_1 .. e_{T-1}
-    return -_distance(tips - context[:, None]).sum(-1)
-
-
-def _goal_distances(context: Tensor, states: Tensor) -> Tensor:
-    """HopperJump's ``|foot_t - goal|`` ``(B, T)`` (context[:, 3]: goal x; goal = (x, 0, 0))."""
-    goal = torch.zeros_like(states[:, 0, hopper_jump.FOOT])
-    goal[:, 0] = context[:, 3]
-    return _distance(states[..., hopper_jump.FOOT] - goal[:, None])
-
-
-def hopper_jump_nonmarkov(context: Tensor, desired: Tensor, states: Tensor) -> Tensor:
-    """HopperJump-nonmarkov's final height and goal-distance terms."""
-    params = hopper_jump.HopperJumpRewardParams()
-    height_weight, _ = params.variant_weights("nonmarkov")
-    max_height = states[:, :, hopper_jump.HEIGHT].amax(dim=1)
-    return (
-        height_weight * max_height
-        - params.goal_dist_weight * _goal_distances(context, states)[:, -1]
-    )
-
-
-def hopper_jump_markov(context: Tensor, desired: Tensor, states: Tensor) -> Tensor:
-    """HopperJump-markov's height and goal-distance terms of every step."""
-    params = hopper_jump.HopperJumpRewardParams()
-    height_weight, _ = params.variant_weights("markov")
-    heights = states[:, :, hopper_jump.HEIGHT]
-    steps = height_weight * heights - params.goal_dist_weight * _goal_distances(context, states)
-    return steps.sum(-1)
 
 
 def _rotation_distance(p: Tensor, q: Tensor) -> Tensor:
@@ -98,8 +58,53 @@ def _rotation_distance(p: Tensor, q: Tensor) -> Tensor:
     return 2.0 * torch.arccos(cosine)
 
 
-def _box_push(context: Tensor, states: Tensor, reward: str) -> Tensor:
-    """BoxPush's return less its energy costs (context: goal position (3), quaternion (4))."""
+def reacher5d_sparse_terms(context: Tensor, states: Tensor) -> dict[str, Tensor]:
+    """Reacher5d-sparse's final terms (context: goal xy), read from ``e_{T-1}``."""
+    params = reacher5d.Reacher5dRewardParams()
+    before_last = states[:, -2]
+    velocity = before_last[:, reacher5d.QD]
+    return {
+        "final_distance": -params.final_distance_weight
+        * _distance(before_last[:, reacher5d.TIP] - context),
+        "final_velocity": -params.final_velocity_weight * (velocity * velocity).sum(-1),
+    }
+
+
+def reacher5d_dense_terms(context: Tensor, states: Tensor) -> dict[str, Tensor]:
+    """Reacher5d-dense's distance terms of steps 2 .. T (context: goal xy)."""
+    tips = states[:, :-1, reacher5d.TIP]  # e_1 .. e_{T-1}
+    return {"distance": -_distance(tips - context[:, None]).sum(-1)}
+
+
+def _goal_distances(context: Tensor, states: Tensor) -> Tensor:
+    """HopperJump's ``|foot_t - goal|`` ``(B, T)`` (context[:, 3]: goal x; goal = (x, 0, 0))."""
+    goal = torch.zeros_like(states[:, 0, hopper_jump.FOOT])
+    goal[:, 0] = context[:, 3]
+    return _distance(states[..., hopper_jump.FOOT] - goal[:, None])
+
+
+def hopper_jump_nonmarkov_terms(context: Tensor, states: Tensor) -> dict[str, Tensor]:
+    """HopperJump-nonmarkov's final height and goal-distance terms."""
+    params = hopper_jump.HopperJumpRewardParams()
+    height_weight, _ = params.variant_weights("nonmarkov")
+    return {
+        "max_height": height_weight * states[:, :, hopper_jump.HEIGHT].amax(dim=1),
+        "goal_distance": -params.goal_dist_weight * _goal_distances(context, states)[:, -1],
+    }
+
+
+def hopper_jump_markov_terms(context: Tensor, states: Tensor) -> dict[str, Tensor]:
+    """HopperJump-markov's height and goal-distance terms of every step."""
+    params = hopper_jump.HopperJumpRewardParams()
+    height_weight, _ = params.variant_weights("markov")
+    return {
+        "height": height_weight * states[:, :, hopper_jump.HEIGHT].sum(-1),
+        "goal_distance": -params.goal_dist_weight * _goal_distances(context, states).sum(-1),
+    }
+
+
+def _box_push_terms(context: Tensor, states: Tensor, reward: str) -> dict[str, Tensor]:
+    """BoxPush's terms but the energy costs (context: goal position (3), quaternion (4))."""
     params = box_push.BoxPushRewardParams()
     q, qd = states[..., box_push.Q], states[..., box_push.QD]
     box = states[..., box_push.BOX_POS]
@@ -107,61 +112,64 @@ def _box_push(context: Tensor, states: Tensor, reward: str) -> Tensor:
         torch.tensor(limit, dtype=states.dtype, device=states.device)
         for limit in (params.q_min, params.q_max, params.qd_max)
     )
-    violation = torch.maximum(q - q_max, q_min - q).clamp(min=0.0)
-    violation = violation + (qd.abs() - qd_max).clamp(min=0.0)
-    rod_box = _distance(box - states[..., box_push.ROD_TIP]).clamp(*params.rod_box_clip)
-    down = torch.as_tensor(box_push.ROD_DOWN_QUAT, dtype=states.dtype, device=states.device)
+    down = torch.tensor(box_push.ROD_DOWN_QUAT, dtype=states.dtype, device=states.device)
     tilt = _rotation_distance(states[..., box_push.ROD_QUAT], down)
-    tilt_penalty = torch.where(tilt > params.tilt_threshold, tilt / -torch.pi, 0.0)
-    shaping = -violation.sum(-1) - params.rod_box_weight * rod_box + tilt_penalty  # (B, T)
-    goal_pos, goal_quat = context[:, None, :3], context[:, None, 3:]
-    distance = _distance(box - goal_pos)
-    rotation = _rotation_distance(states[..., box_push.BOX_QUAT], goal_quat)
+    rod_box = _distance(box - states[..., box_push.ROD_TIP]).clamp(*params.rod_box_clip)
+    distance = _distance(box - context[:, None, :3])
+    rotation = _rotation_distance(states[..., box_push.BOX_QUAT], context[:, None, 3:])
+    terms = {
+        "joint_limits": -torch.maximum(q - q_max, q_min - q).clamp(min=0.0).sum((1, 2)),
+        "joint_velocity_limits": -(qd.abs() - qd_max).clamp(min=0.0).sum((1, 2)),
+        "rod_box": -params.rod_box_weight * rod_box.sum(-1),
+        "rod_tilt": torch.where(tilt > params.tilt_threshold, tilt / -torch.pi, 0.0).sum(-1),
+    }
     if reward == "dense":
-        steps = (
-            shaping
-            - params.position_weight * distance
-            - params.rotation_weight / torch.pi * rotation
-        )
-        return steps.sum(-1)
-    final = (
-        params.final_position_weight * distance[:, -1]
-        + params.final_rotation_weight / torch.pi * rotation[:, -1]
-        + params.final_velocity_weight * _distance(qd[:, -1])
-    )
-    return shaping.sum(-1) - final
+        terms["position"] = -params.position_weight * distance.sum(-1)
+        terms["rotation"] = -params.rotation_weight / torch.pi * rotation.sum(-1)
+    else:
+        terms["final_position"] = -params.final_position_weight * distance[:, -1]
+        terms["final_rotation"] = -params.final_rotation_weight / torch.pi * rotation[:, -1]
+        terms["final_velocity"] = -params.final_velocity_weight * _distance(qd[:, -1])
+    return terms
 
 
-def box_push_dense(context: Tensor, desired: Tensor, states: Tensor) -> Tensor:
-    """BoxPush-dense's return less its energy costs."""
-    return _box_push(context, states, "dense")
+def box_push_dense_terms(context: Tensor, states: Tensor) -> dict[str, Tensor]:
+    """BoxPush-dense's terms of every step but the energy costs."""
+    return _box_push_terms(context, states, "dense")
 
 
-def box_push_sparse(context: Tensor, desired: Tensor, states: Tensor) -> Tensor:
-    """BoxPush-sparse's return less its energy costs."""
-    return _box_push(context, states, "sparse")
+def box_push_sparse_terms(context: Tensor, states: Tensor) -> dict[str, Tensor]:
+    """BoxPush-sparse's shaping terms of every step and its final terms (no energy costs)."""
+    return _box_push_terms(context, states, "sparse")
 
 
-STATE_RETURNS: dict[str, Callable[[Tensor, Tensor, Tensor], Tensor]] = {
-    "Reacher5d-sparse": reacher5d_sparse,
-    "Reacher5d-dense": reacher5d_dense,
-    "HopperJump-markov": hopper_jump_markov,
-    "HopperJump-nonmarkov": hopper_jump_nonmarkov,
-    "BoxPush-dense": box_push_dense,
-    "BoxPush-sparse": box_push_sparse,
+#: Each task's state-return terms, by harness task name.
+STATE_RETURN_TERMS: dict[str, Terms] = {
+    "Reacher5d-sparse": reacher5d_sparse_terms,
+    "Reacher5d-dense": reacher5d_dense_terms,
+    "HopperJump-markov": hopper_jump_markov_terms,
+    "HopperJump-nonmarkov": hopper_jump_nonmarkov_terms,
+    "BoxPush-dense": box_push_dense_terms,
+    "BoxPush-sparse": box_push_sparse_terms,
 }
 
 
 def state_return(task: str) -> StateReturn:
-    """The state-return function of harness task ``task``.
+    """The state-return function of harness task ``task``: the sum of its terms.
 
     Raises:
         ValueError: the task has none (its name and the tasks that have one are in the message).
     """
     try:
-        return STATE_RETURNS[task]
+        terms = STATE_RETURN_TERMS[task]
     except KeyError:
         raise ValueError(
             f'model.return_head="state-reward" is not available on {task!r}: its return as '
-            f"a function of the recorded states is written for {sorted(STATE_RETURNS)} only"
+            f"a function of the recorded states is written for {sorted(STATE_RETURN_TERMS)} only"
         ) from None
+
+    def total(context: Tensor, desired: Tensor, states: Tensor) -> Tensor:
+        return sum(terms(context, states).values())
+
+    total.__name__ = total.__qualname__ = f"state_return[{task}]"
+    return total
