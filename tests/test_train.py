@@ -143,14 +143,21 @@ def test_build_refuses_a_state_reward_head_without_the_tasks_state_return():
         build(config)
 
 
-def test_train_takes_the_state_return_a_state_reward_head_needs(tmp_path):
-    seen = []
+def final_tip_distance(context, desired, states):
+    """The reacher's final distance term, as a state return (benchmarks has the real one)."""
+    assert states.shape[1:] == (200, 12)
+    return -200 * torch.linalg.vector_norm(states[:, -2, 10:12] - context, dim=-1)
 
-    def final_tip_distance(context, desired, states):  # the reacher's final distance term
-        seen.append(states.shape)
-        return -200 * torch.linalg.vector_norm(states[:, -2, 10:12] - context, dim=-1)
 
+def test_train_takes_the_state_return_a_state_reward_head_needs_and_resumes_with_it(tmp_path):
     config = tiny(model=dataclasses.replace(TINY_MODEL, return_head="state-reward"))
-    summary = train(config, tmp_path, progress=False, state_return=final_tip_distance)
+    kwargs = dict(progress=False, state_return=final_tip_distance)
+    summary = train(config, tmp_path / "straight", **kwargs)
     assert summary["env_steps"] == config.env_steps
-    assert seen and all(shape[1:] == (200, 12) for shape in seen)
+    train(config, tmp_path / "resumed", stop_after=7, **kwargs)
+    train(config, tmp_path / "resumed", resume=True, **kwargs)
+    a = load_checkpoint(tmp_path / "straight" / "checkpoint.pt")["model"]
+    b = load_checkpoint(tmp_path / "resumed" / "checkpoint.pt")["model"]
+    assert "residual_norm.mean" in a and a.keys() == b.keys()
+    for name, tensor in a.items():
+        assert torch.equal(tensor, b[name]), name
