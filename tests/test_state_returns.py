@@ -71,9 +71,10 @@ def test_state_return_is_the_return_less_the_terms_it_leaves_out(task):
         _, episode_return, _, _, info = env.step(weights)
         assert not info["unstable"]
         states = torch.tensor(info["states"][None], requires_grad=True)
-        value = function(
+        terms = function(
             torch.tensor(context[None]), torch.tensor(info["desired_trajectory"][None]), states
         )
+        value = sum(terms.values())
         assert value.shape == (1,)
         np.testing.assert_allclose(
             episode_return - value.item(), left_out(task, info), rtol=1e-9, atol=1e-7

@@ -146,7 +146,9 @@ def test_build_refuses_a_state_reward_head_without_the_tasks_state_return():
 def final_tip_distance(context, desired, states):
     """The reacher's final distance term, as a state return (benchmarks has the real one)."""
     assert states.shape[1:] == (200, 12)
-    return -200 * torch.linalg.vector_norm(states[:, -2, 10:12] - context, dim=-1)
+    return {
+        "final_distance": -200 * torch.linalg.vector_norm(states[:, -2, 10:12] - context, dim=-1)
+    }
 
 
 def test_train_takes_the_state_return_a_state_reward_head_needs_and_resumes_with_it(tmp_path):

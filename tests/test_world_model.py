@@ -280,9 +280,18 @@ def test_model_rejects_bad_dims():
 # -- the "state-reward" return head -------------------------------------------------------
 
 
-def final_distance_return(context: torch.Tensor, desired, states: torch.Tensor) -> torch.Tensor:
-    """A reacher-like final reward on the states: ``-50 |e_{T-1}[:2] - c[:2]|``."""
-    return -50 * torch.linalg.vector_norm(states[:, -2, :2] - context[:, :2], dim=-1)
+def final_distance_return(context: torch.Tensor, desired, states: torch.Tensor) -> dict:
+    """A reacher-like final reward on the states, ``-50 |e_{T-1}[:2] - c[:2]|``, and a term
+    ``"last_state"`` that is 0 at the zero state."""
+    return {
+        "final_distance": -50
+        * torch.linalg.vector_norm(states[:, -2, :2] - context[:, :2], dim=-1),
+        "last_state": states[:, -1, 2] * 0.0,
+    }
+
+
+def total(terms: dict) -> torch.Tensor:
+    return sum(terms.values())
 
 
 def distance_dataset(n: int, seed: int) -> ModelBatch:
@@ -290,7 +299,7 @@ def distance_dataset(n: int, seed: int) -> ModelBatch:
     :func:`final_distance_return` of them plus a small smooth residual."""
     data = synthetic_dataset(n=n, seed=seed)
     residual = data.desired.pow(2).mean((1, 2))
-    returns = final_distance_return(data.context, data.desired, data.states) + residual
+    returns = total(final_distance_return(data.context, data.desired, data.states)) + residual
     assert residual.std() < 0.1 * returns.std()
     return data._replace(returns=returns)
 
@@ -321,7 +330,7 @@ def test_state_reward_head_trains_the_residual_and_adds_the_state_return():
     data = distance_dataset(32, seed=0)
     model = state_reward_model()
     model.fit_normalisers(*data)
-    residual = data.returns - final_distance_return(data.context, data.desired, data.states)
+    residual = data.returns - total(final_distance_return(data.context, data.desired, data.states))
     torch.testing.assert_close(model.residual_norm.mean, residual.mean())
     # the return head's output is read as the residual: zero it, and R_hat is the function of
     # the predicted states plus the residual's mean
@@ -329,7 +338,7 @@ def test_state_reward_head_trains_the_residual_and_adds_the_state_return():
     nn.init.zeros_(model.return_over_tokens.bias)
     model.eval()
     states = model.state_norm.inverse(model(data.context, data.desired).states)
-    expected = final_distance_return(data.context, data.desired, states) + residual.mean()
+    expected = total(final_distance_return(data.context, data.desired, states)) + residual.mean()
     predicted = model.predict_return(data.context, data.desired)
     torch.testing.assert_close(predicted, expected)
     torch.testing.assert_close(
@@ -373,3 +382,23 @@ def test_model_needs_a_state_return_exactly_with_the_state_reward_head():
         WorldModel(3, 20, 4, 5, replace(SMALL, return_head="state-reward"))
     with pytest.raises(ValueError, match="state_return function is needed.*given"):
         WorldModel(3, 20, 4, 5, SMALL, final_distance_return)
+
+
+def test_an_excluded_state_return_term_is_left_to_the_residual():
+    data = distance_dataset(32, seed=0)
+    model = state_reward_model(state_return_excluded=("final_distance",))
+    model.fit_normalisers(*data)
+    torch.testing.assert_close(model.residual_norm.mean, data.returns.mean())  # all of R
+
+
+def test_the_excluded_terms_must_be_terms_of_the_state_return():
+    with pytest.raises(
+        ValueError, match=r"names \['speed'\].*its terms: \['final_distance', 'last_state'\]"
+    ):
+        state_reward_model(state_return_excluded=("speed",))
+    with pytest.raises(ValueError, match="must return a dict of named"):
+        WorldModel(
+            3, 20, 4, 5, replace(SMALL, return_head="state-reward"), lambda c, d, e: e[:, -1, 0]
+        )
+    with pytest.raises(ValueError, match='needs return_head="state-reward"'):
+        WorldModelConfig(state_return_excluded=("final_distance",))

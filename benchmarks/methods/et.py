@@ -31,7 +31,8 @@ Set by the harness: ``seed``, ``env_steps``, ``eval_episodes``, ``eval_every`` (
 the ProDMP variant of the episodic id (checked as every episodic method's:
 :mod:`benchmarks.methods.episodic_env`); the resolved config records ``mp``, ``imagination``
 (``--set 'et.imagination={mean_weight=0.5}'``) and ``n_policy_updates`` only when they are set,
-and ``model.return_head`` only when it is not the paper's ``"learned"``.
+and ``model.return_head`` / ``model.state_return_excluded`` only when they are not the paper's
+``"learned"`` / none.
 ``--set 'et.model={return_head="state-reward"}'`` gives the world model the task's return as a
 function of its predicted states (:mod:`benchmarks.methods.state_returns`; refused on a task
 without one).
@@ -96,6 +97,9 @@ def _state_return(run_config: et_config.TrainConfig, task: str):
 #: ``TrainConfig`` fields added after runs were made with the harness: recorded in the
 #: resolved config only when the run sets them, so that those runs still resume and report.
 _RECORDED_WHEN_SET = ("mp", "imagination", "n_policy_updates")
+#: ``WorldModelConfig`` fields added after runs were made, recorded only when not at their
+#: default (the paper's): ``(name, default as JSON)``.
+_MODEL_FIELDS_RECORDED_WHEN_SET = (("return_head", "learned"), ("state_return_excluded", ()))
 
 
 def resolve(spec: RunSpec, preset_name: et_config.Preset = "default") -> dict[str, Any]:
@@ -104,8 +108,9 @@ def resolve(spec: RunSpec, preset_name: et_config.Preset = "default") -> dict[st
     for name in _RECORDED_WHEN_SET:
         if name not in overrides:
             del resolved[name]
-    if resolved["model"]["return_head"] == "learned":  # as before the field existed
-        del resolved["model"]["return_head"]
+    for name, default in _MODEL_FIELDS_RECORDED_WHEN_SET:
+        if resolved["model"][name] == default:  # as before the field existed
+            del resolved["model"][name]
     return resolved
 
 

@@ -2,11 +2,12 @@
 ``model.return_head="state-reward"`` (:mod:`et_agent.world_model`; issue 35, item 3).
 
 Each function is ``state_return(context (B, d_c), desired (B, T, d_s), states (B, T, d_e)) ->
-(B,)`` in return units, with ``states`` the episodic env's ``info["states"]`` layout
-(``e_1 .. e_T``, :mod:`et_envs.episodic`). It is the part of the task's reward
-(``et_envs.tasks``, TASKS.md) that is a smooth function of those states, written in torch from
-the suite's own constants and state layouts; what it leaves out, the world model's return head
-learns as a residual:
+{name: (B,)}``, named terms in return units, with ``states`` the episodic env's
+``info["states"]`` layout (``e_1 .. e_T``, :mod:`et_envs.episodic`). They are the parts of
+the task's reward (``et_envs.tasks``, TASKS.md) that are smooth functions of those states,
+written in torch from the suite's own constants and state layouts; what they leave out, the
+world model's return head learns as a residual (and so does any term named in
+``model.state_return_excluded``):
 
 - ``Reacher5d-sparse``: the final step's ``-200 |tip - goal| - 10 sum(qd**2)``, read from
   ``e_{T-1}`` (rewards use the state before the step's action); left out: the action costs.
@@ -22,11 +23,11 @@ learns as a residual:
   taken at ``|p·q| <= 1 - 1e-7`` so that its gradient stays finite (the env's value differs
   only within 1e-3 rad of the goal rotation).
 
-Each task's function is the sum of named terms (:data:`STATE_RETURN_TERMS`: ``terms(context,
-states) -> {name: (B,)}``), so that a tool can say which term a model gets wrong
-(``python -m benchmarks.tools.state_return_terms``). The env's default reward constants are used
-(the harness makes its envs with them). ``tests/test_state_returns.py`` checks on real episodes
-that return minus function is exactly the left-out terms.
+The terms are named (:data:`STATE_RETURN_TERMS`: ``terms(context, states) -> {name: (B,)}``),
+so that a term can be left to the residual and a tool can say which term a model gets wrong
+(``python -m benchmarks.tools.state_return_terms``). The env's default reward constants are
+used (the harness makes its envs with them). ``tests/test_state_returns.py`` checks on real
+episodes that the return less the sum of the terms is exactly what they leave out.
 """
 
 from __future__ import annotations
@@ -155,7 +156,8 @@ STATE_RETURN_TERMS: dict[str, Terms] = {
 
 
 def state_return(task: str) -> StateReturn:
-    """The state-return function of harness task ``task``: the sum of its terms.
+    """The state return of harness task ``task``: its named terms
+    (:data:`et_agent.world_model.StateReturn`).
 
     Raises:
         ValueError: the task has none (its name and the tasks that have one are in the message).
@@ -168,8 +170,8 @@ def state_return(task: str) -> StateReturn:
             f"a function of the recorded states is written for {sorted(STATE_RETURN_TERMS)} only"
         ) from None
 
-    def total(context: Tensor, desired: Tensor, states: Tensor) -> Tensor:
-        return sum(terms(context, states).values())
+    def named_terms(context: Tensor, desired: Tensor, states: Tensor) -> dict[str, Tensor]:
+        return terms(context, states)
 
-    total.__name__ = total.__qualname__ = f"state_return[{task}]"
-    return total
+    named_terms.__name__ = named_terms.__qualname__ = f"state_return[{task}]"
+    return named_terms

@@ -7,7 +7,8 @@ For an ``et`` run folder trained with ``model.return_head="state-reward"`` (its
 200: the newest, on-policy data): each term of the task's state return
 (:data:`benchmarks.methods.state_returns.STATE_RETURN_TERMS`) on the recorded states against the
 same term on the states the model predicts for those episodes' desired trajectories (mean of
-each, the mean error predicted - recorded, MAE), then the whole state return, the learned
+each, the mean error predicted - recorded, MAE; a term of ``model.state_return_excluded`` is
+shown too, marked, and left out of the sum), then the state return, the learned
 residual against ``R - state_return(recorded states)``, and ``R_hat`` against ``R``, with R².
 The model predicts in evaluation mode, as for the policy update. Prints a Markdown table per
 run. A term whose mean error is large is where the policy is misled: the predicted states make
@@ -81,8 +82,10 @@ def term_table(run_dir: Path, episodes: int) -> list[str]:
         predicted_states = model.state_norm.inverse(model(context, desired).states)
         predicted_return = model.predict_return(context, desired)
     recorded_terms, predicted_terms = terms(context, states), terms(context, predicted_states)
-    recorded_total = sum(recorded_terms.values())
-    residual = predicted_return - sum(predicted_terms.values())  # R_hat = state return + residual
+    excluded = config.model.state_return_excluded
+    recorded_total = sum(v for k, v in recorded_terms.items() if k not in excluded)
+    predicted_total = sum(v for k, v in predicted_terms.items() if k not in excluded)
+    residual = predicted_return - predicted_total  # R_hat = state return + residual
     lines = [
         f"{run_dir} ({spec.task}, seed {spec.seed}; checkpoint at {loop.collector.env_steps:,} "
         f"env steps; the newest {len(newest)} of {len(agent.buffer)} episodes)",
@@ -90,9 +93,12 @@ def term_table(run_dir: Path, episodes: int) -> list[str]:
         "| term | mean on recorded states | mean on predicted states | mean error | MAE | R² |",
         "|---|---:|---:|---:|---:|---:|",
     ]
-    lines += [_row(k, predicted_terms[k], recorded_terms[k]) for k in recorded_terms]
     lines += [
-        _row("state return", sum(predicted_terms.values()), recorded_total),
+        _row(f"{k} (left to the residual)" if k in excluded else k, predicted_terms[k], v)
+        for k, v in recorded_terms.items()
+    ]
+    lines += [
+        _row("state return", predicted_total, recorded_total),
         _row("residual (learned)", residual, returns - recorded_total),
         _row("R_hat against R", predicted_return, returns),
         "",

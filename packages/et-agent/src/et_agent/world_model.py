@@ -19,14 +19,17 @@ non-autoregressive post-LN transformer (no causal mask). Two heads read its outp
   predicts its ``k`` steps of ``e``, unpatched back to ``(B, T, d_e)``.
 
 Return head ``"state-reward"`` (``WorldModelConfig.return_head``; not in the paper): the caller
-gives the model the task's return as a differentiable function of the recorded states,
-``state_return(c, tau, e) -> (B,)`` in return units (:data:`StateReturn`; for the tasks of
-``et_envs``, ``benchmarks.methods.state_returns`` builds it from the suite's reward
-definitions: this package knows nothing of the tasks). The return head then learns only the
-residual ``R - state_return(c, tau, e)`` of the recorded episodes (what the function leaves
-out, e.g. the action costs), and the predicted return is
-``R_hat = state_return(c, tau, e_hat) + residual_hat``: the policy's gradient reaches the
-trajectory through the predicted states, where the learned head alone often has little.
+gives the model the task's return as differentiable functions of the recorded states, named
+terms ``state_return(c, tau, e) -> {name: (B,)}`` in return units (:data:`StateReturn`; for the
+tasks of ``et_envs``, ``benchmarks.methods.state_returns`` builds them from the suite's reward
+definitions: this package knows nothing of the tasks). ``f(c, tau, e)`` is the sum of the
+terms but those named in ``WorldModelConfig.state_return_excluded``. The return head then
+learns only the residual ``R - f(c, tau, e)`` of the recorded episodes (what ``f`` leaves out,
+e.g. the action costs), and the predicted return is ``R_hat = f(c, tau, e_hat) +
+residual_hat``: the policy's gradient reaches the trajectory through the predicted states,
+where the learned head alone often has little. Excluding a term hands it to the residual: the
+choice for a term that is a poor function of *predicted* states (a hinge on velocity peaks the
+state head smooths away).
 
 Units: the model works in normalised units. :class:`Normaliser` buffers, fitted once from data
 with :meth:`WorldModel.fit_normalisers`, standardise ``c``, ``tau``, ``e`` and ``R`` per feature,
@@ -58,10 +61,10 @@ ARCHITECTURES: tuple[str, ...] = typing.get_args(Architecture)
 ReturnHead = Literal["learned", "state-reward"]
 RETURN_HEADS: tuple[str, ...] = typing.get_args(ReturnHead)
 
-#: ``state_return(context (B, d_c), desired (B, T, d_s), states (B, T, d_e)) -> (B,)``: the
-#: part of the episode return that is a differentiable function of the recorded states, in
-#: return units (raw, unnormalised inputs).
-StateReturn = Callable[[Tensor, Tensor, Tensor], Tensor]
+#: ``state_return(context (B, d_c), desired (B, T, d_s), states (B, T, d_e)) -> {name: (B,)}``:
+#: the parts of the episode return that are differentiable functions of the recorded states,
+#: as named terms in return units (raw, unnormalised inputs).
+StateReturn = Callable[[Tensor, Tensor, Tensor], dict[str, Tensor]]
 
 
 @dataclass(frozen=True)
@@ -95,6 +98,8 @@ class WorldModelConfig:
             (the head predicts the residual of a caller's :data:`StateReturn` on the predicted
             states; module docstring). ``"state-reward"`` needs the transformer with its
             state head.
+        state_return_excluded: names of the :data:`StateReturn` terms left to the learned
+            residual (only with ``"state-reward"``; each must be a term the function returns).
     """
 
     d_model: int = 128
@@ -111,8 +116,22 @@ class WorldModelConfig:
     mlp_hidden: tuple[int, ...] = (256, 256)
     ensemble_size: int = 1
     return_head: ReturnHead = "learned"
+    state_return_excluded: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
+        excluded = self.state_return_excluded
+        if isinstance(excluded, list):  # as a JSON config or an override writes it
+            object.__setattr__(self, "state_return_excluded", excluded := tuple(excluded))
+        if not isinstance(excluded, tuple) or not all(isinstance(n, str) for n in excluded):
+            raise ValueError(
+                "WorldModelConfig.state_return_excluded must be a tuple of term names, "
+                f"got {excluded!r}"
+            )
+        if excluded and self.return_head != "state-reward":
+            raise ValueError(
+                "WorldModelConfig.state_return_excluded names terms of a state return: it needs "
+                f'return_head="state-reward", got return_head={self.return_head!r}'
+            )
         if self.architecture not in ARCHITECTURES:
             raise ValueError(
                 f"WorldModelConfig.architecture must be one of {ARCHITECTURES}, "
@@ -296,6 +315,8 @@ class WorldModel(nn.Module):
             )
         self.config = config
         self.state_return = state_return
+        if state_return is not None:
+            self._check_state_return_terms(context_dim, episode_length, desired_dim, state_dim)
         self.context_dim = context_dim
         self.episode_length = episode_length
         self.desired_dim = desired_dim
@@ -373,11 +394,39 @@ class WorldModel(nn.Module):
         if self.state_return is not None:
             self.residual_norm.fit(self._residual(context, desired, states, returns))
 
+    def _check_state_return_terms(
+        self, context_dim: int, episode_length: int, desired_dim: int, state_dim: int
+    ) -> None:
+        """Raise unless ``state_return`` returns named terms that include every excluded one."""
+        with torch.no_grad():
+            terms = self.state_return(
+                torch.zeros(1, context_dim),
+                torch.zeros(1, episode_length, desired_dim),
+                torch.zeros(1, episode_length, state_dim),
+            )
+        if not isinstance(terms, dict) or not terms:
+            raise ValueError(
+                "WorldModel: state_return must return a dict of named (B,) terms, "
+                f"got {type(terms).__name__}"
+            )
+        unknown = sorted(set(self.config.state_return_excluded) - set(terms))
+        if unknown:
+            raise ValueError(
+                f"WorldModelConfig.state_return_excluded names {unknown}, which the state return "
+                f"does not have; its terms: {sorted(terms)}"
+            )
+
+    def _state_return_total(self, context: Tensor, desired: Tensor, states: Tensor) -> Tensor:
+        """``f(c, tau, e)`` ``(B,)``: the state return's terms but the excluded ones."""
+        terms = self.state_return(context, desired, states)
+        excluded = self.config.state_return_excluded
+        return sum(value for name, value in terms.items() if name not in excluded)
+
     def _residual(
         self, context: Tensor, desired: Tensor, states: Tensor, returns: Tensor
     ) -> Tensor:
-        """``R - state_return(c, tau, e)`` ``(B,)`` of recorded episodes, in return units."""
-        return returns - self.state_return(context, desired, states)
+        """``R - f(c, tau, e)`` ``(B,)`` of recorded episodes, in return units."""
+        return returns - self._state_return_total(context, desired, states)
 
     def _predict(self, context: Tensor, desired: Tensor, with_states: bool) -> WorldModelOutput:
         """Unchecked forward pass; see :meth:`forward`. With the ``"state-reward"`` head the
@@ -401,7 +450,9 @@ class WorldModel(nn.Module):
         if self.state_return is None:
             return self.return_norm.inverse(out.returns)
         states = self.state_norm.inverse(out.states)
-        return self.state_return(context, desired, states) + self.residual_norm.inverse(out.returns)
+        return self._state_return_total(context, desired, states) + self.residual_norm.inverse(
+            out.returns
+        )
 
     def forward(self, context: Tensor, desired: Tensor) -> WorldModelOutput:
         """Predict from raw ``context`` ``(B, d_c)`` and ``desired`` ``(B, T, d_s)``.
@@ -437,7 +488,7 @@ class WorldModel(nn.Module):
         batch, time steps and state features (so it is on the return term's scale whatever
         ``T`` is; see ``WorldModelConfig.state_loss_weight``). ``batch.states`` is ignored
         without a state head. With the ``"state-reward"`` head the return term's target is
-        the normalised residual ``R - state_return(c, tau, e)`` of the recorded states.
+        the normalised residual ``R - f(c, tau, e)`` of the recorded states.
         """
         with_states = self.config.predict_states
         if with_states and batch.states is None:
