@@ -446,9 +446,8 @@ class WorldModel(nn.Module):
         )
 
     def _full_return(self, context: Tensor, desired: Tensor, out: WorldModelOutput) -> Tensor:
-        """``R_hat`` ``(B,)`` in return units from an output of :meth:`_predict`."""
-        if self.state_return is None:
-            return self.return_norm.inverse(out.returns)
+        """``R_hat`` ``(B,)`` in return units from an output of :meth:`_predict` with the
+        ``"state-reward"`` head: the state return on the predicted states plus the residual."""
         states = self.state_norm.inverse(out.states)
         return self._state_return_total(context, desired, states) + self.residual_norm.inverse(
             out.returns
@@ -477,8 +476,10 @@ class WorldModel(nn.Module):
         gradients.
         """
         self._check_batch(context, desired, None, None)
-        out = self._predict(context, desired, self.state_return is not None)
-        returns = self._full_return(context, desired, out)
+        if self.state_return is None:  # the learned head's output is already normalised
+            returns = self._predict(context, desired, False).returns
+            return returns if normalised else self.return_norm.inverse(returns)
+        returns = self._full_return(context, desired, self._predict(context, desired, True))
         return self.return_norm(returns) if normalised else returns
 
     def loss(self, batch: ModelBatch) -> ModelLoss:
