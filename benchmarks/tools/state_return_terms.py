@@ -4,7 +4,8 @@
 
 For an ``et`` run folder trained with ``model.return_head="state-reward"`` (its
 ``checkpoint/agent.pt``, read only), on the last ``N`` episodes of the run's buffer (default
-200: the newest, on-policy data): each term of the task's state return
+200: the newest, on-policy data; the model has trained on them, so these are in-sample errors,
+unlike ``benchmarks.tools.model_quality``'s held-out ones): each term of the task's state return
 (:data:`benchmarks.methods.state_returns.STATE_RETURN_TERMS`) on the recorded states against the
 same term on the states the model predicts for those episodes' desired trajectories (mean of
 each, the mean error predicted - recorded, MAE; a term of ``model.state_return_excluded`` is
