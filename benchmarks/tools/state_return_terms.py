@@ -31,6 +31,7 @@ from benchmarks.methods.agent_file import AGENT_FILE
 from benchmarks.methods.state_returns import STATE_RETURN_TERMS, state_return
 from benchmarks.run_files import CHECKPOINT
 from benchmarks.spec import RunSpec
+from et_agent.buffer import EpisodeBatch
 from et_agent.checkpoint import load_checkpoint
 from et_agent.closed_pipe import closing_quietly_on_a_closed_pipe
 from et_agent.train import build, load_loop_state
@@ -67,6 +68,11 @@ def term_table(run_dir: Path, episodes: int) -> list[str]:
             f"{run_dir}: its model's return head is {config.model.return_head!r}, "
             'not "state-reward"'
         )
+    if config.model.ensemble_size != 1:
+        raise ValueError(
+            f"{run_dir}: its model is an ensemble of {config.model.ensemble_size}; this tool "
+            "reads a single model"
+        )
     checkpoint = run_dir / CHECKPOINT / AGENT_FILE
     if not checkpoint.is_file():
         raise ValueError(f"{run_dir}: no checkpoint {checkpoint} (it is not committed with runs)")
@@ -74,22 +80,22 @@ def term_table(run_dir: Path, episodes: int) -> list[str]:
     loop, n_iterations = build(config, state_return(spec.task))
     load_loop_state(loop, load_checkpoint(checkpoint), checkpoint, n_iterations)
     agent = loop.agent
-    data = agent.buffer.all()
-    newest = torch.arange(max(0, len(agent.buffer) - episodes), len(agent.buffer))
-    context, states, returns = data.context[newest], data.states[newest], data.returns[newest]
+    stored = len(agent.buffer)
+    batch = EpisodeBatch(*(part[max(0, stored - episodes) :] for part in agent.buffer.all()))
+    context, states, returns = batch.context, batch.states, batch.returns
     model = agent.model
     with torch.no_grad(), evaluating(model):
-        desired = agent.desired(data)[newest]
+        desired = agent.desired(batch)
         predicted_states = model.state_norm.inverse(model(context, desired).states)
         predicted_return = model.predict_return(context, desired)
+        recorded_total = model.state_return_total(context, desired, states)
+        predicted_total = model.state_return_total(context, desired, predicted_states)
     recorded_terms, predicted_terms = terms(context, states), terms(context, predicted_states)
     excluded = config.model.state_return_excluded
-    recorded_total = sum(v for k, v in recorded_terms.items() if k not in excluded)
-    predicted_total = sum(v for k, v in predicted_terms.items() if k not in excluded)
     residual = predicted_return - predicted_total  # R_hat = state return + residual
     lines = [
         f"{run_dir} ({spec.task}, seed {spec.seed}; checkpoint at {loop.collector.env_steps:,} "
-        f"env steps; the newest {len(newest)} of {len(agent.buffer)} episodes)",
+        f"env steps; the newest {len(returns)} of {stored} episodes)",
         "",
         "| term | mean on recorded states | mean on predicted states | mean error | MAE | R² |",
         "|---|---:|---:|---:|---:|---:|",

@@ -416,8 +416,9 @@ class WorldModel(nn.Module):
                 f"does not have; its terms: {sorted(terms)}"
             )
 
-    def _state_return_total(self, context: Tensor, desired: Tensor, states: Tensor) -> Tensor:
-        """``f(c, tau, e)`` ``(B,)``: the state return's terms but the excluded ones."""
+    def state_return_total(self, context: Tensor, desired: Tensor, states: Tensor) -> Tensor:
+        """``f(c, tau, e)`` ``(B,)`` in return units, for raw ``states`` ``(B, T, d_e)`` (recorded
+        or predicted): the state return's terms but the excluded ones ("state-reward" only)."""
         terms = self.state_return(context, desired, states)
         excluded = self.config.state_return_excluded
         return sum(value for name, value in terms.items() if name not in excluded)
@@ -426,7 +427,7 @@ class WorldModel(nn.Module):
         self, context: Tensor, desired: Tensor, states: Tensor, returns: Tensor
     ) -> Tensor:
         """``R - f(c, tau, e)`` ``(B,)`` of recorded episodes, in return units."""
-        return returns - self._state_return_total(context, desired, states)
+        return returns - self.state_return_total(context, desired, states)
 
     def _predict(self, context: Tensor, desired: Tensor, with_states: bool) -> WorldModelOutput:
         """Unchecked forward pass; see :meth:`forward`. With the ``"state-reward"`` head the
@@ -449,7 +450,7 @@ class WorldModel(nn.Module):
         """``R_hat`` ``(B,)`` in return units from an output of :meth:`_predict` with the
         ``"state-reward"`` head: the state return on the predicted states plus the residual."""
         states = self.state_norm.inverse(out.states)
-        return self._state_return_total(context, desired, states) + self.residual_norm.inverse(
+        return self.state_return_total(context, desired, states) + self.residual_norm.inverse(
             out.returns
         )
 
